@@ -1,0 +1,32 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "wfs_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(include=["wfs_ros", "wfs_ros.*"]),
+    package_data={"wfs_ros": ["data/*", "data/**/*"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="wfs_ros developers",
+    maintainer_email="wfs_ros@example.org",
+    description="Upper-limb Wrench Feasible Set with glenohumeral constraints for ROS 2",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "wfs = wfs_ros.cli:main",
+            "wfs_node = wfs_ros.node:main",
+            "wfs_record = wfs_ros.playback.recorder:main",
+            "wfs_play = wfs_ros.playback.player:main",
+            "wfs_demo = wfs_ros.demo:main",
+        ],
+    },
+)

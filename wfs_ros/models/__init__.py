@@ -1,0 +1,32 @@
+"""Arm-model backends behind one interface (:class:`~wfs_ros.models.base.ArmModel`)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .base import (  # noqa: F401
+    COORDINATES,
+    FORCE_MODELS,
+    NAMED_DIRECTIONS,
+    PAPER_POSTURES_DEG,
+    ArmModel,
+    ArmState,
+    ModelError,
+)
+
+
+def load_model(spec: str, *, forces: str = "constant", hand_point=None, landmarks=None) -> ArmModel:
+    """Build a model from ``"myoarm"`` (embedded default) or a path to an ``.osim`` file."""
+    if forces not in FORCE_MODELS:
+        raise ModelError(f"unknown force model {forces!r}; choose one of {list(FORCE_MODELS)}")
+    if spec == "myoarm":
+        from .myoarm import MyoArmModel
+
+        return MyoArmModel(forces=forces, hand_point=hand_point, landmarks=landmarks)
+    if spec.endswith(".osim"):
+        path = Path(spec)
+        if not path.is_file():
+            raise ModelError(f"model file not found: {spec}")
+        from .opensim_model import OpenSimArmModel
+
+        return OpenSimArmModel(path, forces=forces, hand_point=hand_point, landmarks=landmarks)
+    raise ModelError(f"unknown model {spec!r}: use 'myoarm' or a path to an .osim file")
