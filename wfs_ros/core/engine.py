@@ -1,0 +1,94 @@
+"""Per-cycle capacity computation: posture -> matrices -> LP -> (warm) ICHM -> capacities.
+
+This is what the node, the CLI and the benchmarks call every cycle.  It is pure (no rclpy,
+no rerun) and keeps the warm-start state between calls.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..lp import make_backend
+from ..models.base import NAMED_DIRECTIONS
+from .ichm import ichm
+from .problem import WFSOptions, build_lp
+from .result import WFSResult
+
+
+@dataclass
+class Cycle:
+    """One cycle's output."""
+
+    q: np.ndarray
+    state: object  # ArmState
+    result: WFSResult
+    capacities: np.ndarray  # along the configured directions, N
+    named: dict[str, float]
+    timings: dict[str, float] = field(default_factory=dict)  # s: matrices, constraints, ichm, total
+
+
+class CapacityEngine:
+    """Keeps the model, the options, one LP backend and the warm-start state."""
+
+    def __init__(self, model, options: WFSOptions | None = None, directions=None, warm: bool = True,
+                 max_jump: float = 0.15):
+        self.model = model
+        self.options = options or WFSOptions()
+        d = np.zeros((0, 3)) if directions is None else np.asarray(directions, dtype=float).reshape(-1, 3)
+        norms = np.linalg.norm(d, axis=1)
+        if np.any(norms <= 0) or not np.all(np.isfinite(d)):
+            raise ValueError("output directions must be finite and non-zero")
+        self.directions = d / norms[:, None] if len(d) else d
+        self.warm = warm
+        self.max_jump = max_jump  # rad: a larger posture change between cycles starts cold
+        self._q_prev = None
+        self.backend = make_backend(self.options.lp)
+        self._warm = None
+        self.last: Cycle | None = None
+        self._V2 = None
+
+    def reset(self) -> None:
+        """Forget the warm-start state (next cycle is cold)."""
+        self._warm = None
+        self._V2 = None
+        self._q_prev = None
+
+    def set_options(self, options: WFSOptions) -> None:
+        if options.lp != self.options.lp:
+            self.backend = make_backend(options.lp)
+        self.options = options
+        self.reset()
+
+    def compute(self, q) -> Cycle:
+        t0 = time.perf_counter()
+        state = self.model.state(q)
+        q = state.q
+        if self._q_prev is not None and np.max(np.abs(q - self._q_prev)) > self.max_jump:
+            self.reset()
+        self._q_prev = q
+        t1 = time.perf_counter()
+        lp = build_lp(state, self.options, previous_V2=self._V2 if self.warm else None)
+        self._V2 = lp.V2
+        t2 = time.perf_counter()
+        res = self._solve(lp)
+        t3 = time.perf_counter()
+        caps = np.array([res.capacity(u) for u in self.directions]) if len(self.directions) else np.zeros(0)
+        named = {k: res.capacity(v) for k, v in NAMED_DIRECTIONS.items()}
+        t4 = time.perf_counter()
+        cyc = Cycle(q=np.asarray(q, float), state=state, result=res, capacities=caps, named=named,
+                    timings={"matrices": t1 - t0, "constraints": t2 - t1, "ichm": t3 - t2,
+                             "capacities": t4 - t3, "total": t4 - t0})
+        self.last = cyc
+        return cyc
+
+    def _solve(self, lp) -> WFSResult:
+        o = self.options
+        seeds = self._warm if self.warm else None
+        res = ichm(lp, self.backend, tol=o.tol, max_lps=o.max_lps, options=o,
+                   gh_constrained=o.constraints != "none", seeds=seeds)
+        res.backend = self.backend
+        # a status change or failure: the next cycle starts cold
+        self._warm = res.bases if (res.ok and res.status == "ok" and self.warm) else None
+        return res

@@ -1,0 +1,258 @@
+"""Iterative Convex Hull Method (paper Sec. 2.2; Skuric et al.) on a posture's LP data.
+
+Vertices of the WFS are found by LPs ``max c . F(t)`` along the outward normals ``c`` of the
+current hull's faces.  A face whose support exceeds its offset by at most ``tol`` newtons is
+final; the method stops when every face of the hull is final.  The hull is then an inner
+approximation of the true set whose every face lies within ``tol`` of the true boundary, and
+``{F : n_f . F <= support_f}`` over the same faces is an outer one.
+
+With a backend that reports simplex bases (HiGHS), each vertex keeps the bases that produced
+it.  A face is then first tested without an LP: its vertices' bases give rigorous upper
+bounds on its support (:mod:`.basis`); only faces the bounds cannot settle get an LP.
+Warm start: the previous cycle's bases (``seeds``), re-evaluated with the new matrices, give
+the initial vertices; the guarantee is the same as a cold run's.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from ..lp.base import INFEASIBLE
+from .basis import BasisEvaluator, basis_from_status
+from .constraints import ellipse_measure, shear_ratio
+from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITERATION_CAP, OK,
+                     SOLVER_FAILURE, WFSResult)
+
+
+def initial_directions() -> np.ndarray:
+    """The 6 axis and 8 diagonal directions (14 unit vectors)."""
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    diag = np.array([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], float)
+    return np.vstack([axes, diag / np.sqrt(3.0)])
+
+
+class _Vertices:
+    """Points found so far, their tensions, their bases and the LP bookkeeping."""
+
+    def __init__(self, lp, backend, use_bases):
+        self.lp, self.backend = lp, backend
+        self.use_bases = use_bases
+        self.ev = BasisEvaluator(lp) if use_bases else None
+        self.points: list[np.ndarray] = []
+        self.tensions: list[np.ndarray] = []
+        self.vbases: list[list[int]] = []  # vertex -> basis ids
+        self.bases: list = []
+        self.Y: list[np.ndarray] = []  # basis id -> (r, 3) dual factors
+        self.lp_count = 0
+        self.failure: str | None = None
+        self.infeasible = False
+        self.scale = 1.0
+        self._P = np.empty((256, 3))
+
+    def dual_factors(self, ids: np.ndarray) -> np.ndarray:
+        missing = [i for i in set(ids.tolist()) if self.Y[i] is None]
+        if missing:
+            _, _, Ym = self.ev.evaluate([self.bases[i] for i in missing])
+            for i, y in zip(missing, Ym):
+                self.Y[i] = y
+        return np.stack([self.Y[i] for i in ids])
+
+    def query(self, c):
+        """LP along c: returns (support, F, t, basis) or None on failure."""
+        self.lp_count += 1
+        sol = self.backend.maximize(c, want_basis=self.use_bases)
+        if not sol.ok:
+            if sol.status == INFEASIBLE:
+                self.infeasible = True
+            else:
+                self.failure = f"LP {sol.status}: {sol.detail}"
+            return None
+        t = sol.x
+        F = self.lp.force(t)
+        basis = basis_from_status(*sol.basis, c) if (self.use_bases and sol.basis is not None) else None
+        self.scale = max(self.scale, float(np.max(np.abs(F))))
+        return float(c @ F), F, t, basis
+
+    def _find(self, F) -> int:
+        n = len(self.points)
+        if not n:
+            return -1
+        d = np.abs(self._P[:n] - F).max(axis=1)
+        k = int(np.argmin(d))
+        return k if d[k] <= 1e-9 * self.scale else -1
+
+    def add(self, F, t, basis=None, Y=None) -> bool:
+        """Adds a point (or attaches the basis to an existing equal point).  True if new.
+        A basis' dual factors ``Y`` are computed later, in batches, when first needed."""
+        k = self._find(F)
+        bid = None
+        if basis is not None:
+            self.bases.append(basis)
+            self.Y.append(Y)
+            bid = len(self.bases) - 1
+        if k >= 0:
+            if bid is not None and len(self.vbases[k]) < 4:
+                self.vbases[k].append(bid)
+            return False
+        n = len(self.points)
+        if n == len(self._P):
+            self._P = np.vstack([self._P, np.empty_like(self._P)])
+        self._P[n] = F
+        self.points.append(np.asarray(F, float))
+        self.tensions.append(np.asarray(t, float))
+        self.vbases.append([] if bid is None else [bid])
+        return True
+
+    def seed(self, seeds) -> None:
+        """Re-evaluates previous bases with the current matrices; re-solves those no longer feasible."""
+        feas, T, Y = self.ev.evaluate(seeds)
+        for b, ok, t, y in zip(seeds, feas, T, Y):
+            if ok:
+                self.add(self.lp.force(t), t, b, y)
+        for b in (s for s, ok in zip(seeds, feas) if not ok):
+            r = self.query(b.c)
+            if r is None:
+                return
+            self.add(r[1], r[2], r[3])
+
+
+def _empty(status, lp_count, t0, tol, detail="", warm=False) -> WFSResult:
+    return WFSResult(status=status, lp_count=lp_count, time_s=time.perf_counter() - t0, tol=tol,
+                     detail=detail, warm=warm)
+
+
+def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
+         gh_constrained: bool | None = None, seeds: list | None = None) -> WFSResult:
+    """ICHM, cold or (with ``seeds`` from :attr:`WFSResult.bases`) warm-started."""
+    t0 = time.perf_counter()
+    backend.load(lp)
+    use_bases = bool(getattr(backend, "provides_basis", False))
+    V = _Vertices(lp, backend, use_bases)
+    gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
+    warm = bool(seeds) and use_bases
+    if warm:
+        V.seed(seeds)
+    pts = np.asarray(V.points)
+    if not warm or len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) < 3:
+        for c in initial_directions():
+            r = V.query(c)
+            if r is None:
+                break
+            V.add(r[1], r[2], r[3])
+    if V.infeasible:
+        return _empty(GH_INFEASIBLE if gh else R_INFEASIBLE, V.lp_count, t0, tol,
+                      "no muscle tensions satisfy " + ("the GH constraints" if gh else "equilibrium and bounds"))
+    if V.failure:
+        return _empty(SOLVER_FAILURE, V.lp_count, t0, tol, V.failure)
+    pts = np.asarray(V.points)
+    if len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) < 3:
+        res = _empty(DEGENERATE, V.lp_count, t0, tol, "feasible forces span fewer than 3 dimensions")
+        res.vertices, res.tensions = pts, np.asarray(V.tensions)
+        return res
+    try:
+        hull = ConvexHull(pts, incremental=True)
+    except QhullError as exc:
+        return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0])
+
+    final: dict[tuple, float] = {}  # face (sorted vertex ids) -> upper bound of its support
+    by_normal: dict[tuple, tuple] = {}  # rounded normal -> LP result
+    status = OK
+    n_certified = 0
+    while True:
+        keys = [tuple(sorted(s)) for s in hull.simplices]
+        todo = [i for i, k in enumerate(keys) if k not in final]
+        if not todo:
+            break
+        eqs = hull.equations[todo]
+        normals, offsets = eqs[:, :3], -eqs[:, 3]
+        if use_bases:
+            ub = _face_bounds(V, hull.simplices[todo], normals)
+            settled = ub - offsets <= tol
+            for i, u in zip(np.asarray(todo)[settled], ub[settled]):
+                final[keys[i]] = float(u)
+            n_certified += int(settled.sum())
+            todo = list(np.asarray(todo)[~settled])
+            normals, offsets = normals[~settled], offsets[~settled]
+        added = False
+        for i, n, d in zip(todo, normals, offsets):
+            nkey = tuple(np.round(n, 9))
+            r = by_normal.get(nkey)
+            if r is None:
+                if V.lp_count >= max_lps:
+                    status = ITERATION_CAP
+                    break
+                r = V.query(n)
+                if r is None:
+                    return _empty(SOLVER_FAILURE if V.failure else R_INFEASIBLE, V.lp_count, t0, tol,
+                                  V.failure or "LP became infeasible", warm)
+                by_normal[nkey] = r
+                new = V.add(r[1], r[2], r[3])
+            else:
+                new = False
+            s = r[0]
+            if s - d <= tol:
+                final[keys[i]] = s
+            elif new:
+                added = True
+        if status == ITERATION_CAP or not added:
+            break
+        hull.add_points(np.asarray(V.points[hull.points.shape[0]:]))
+    hull.close()
+    res = finish(lp, hull, final, V, status, t0, tol, options, warm=warm)
+    res.detail = f"{n_certified} faces certified by basis bounds" if use_bases else ""
+    return res
+
+
+def _face_bounds(V: _Vertices, simplices: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Smallest basis bound of each face's support over the bases of its three vertices."""
+    pair_face, pair_basis = [], []
+    for f, simplex in enumerate(simplices):
+        for v in simplex:
+            for b in V.vbases[v]:
+                pair_face.append(f)
+                pair_basis.append(b)
+    ub = np.full(len(simplices), np.inf)
+    if not pair_face:
+        return ub
+    pf = np.asarray(pair_face)
+    Y = V.dual_factors(np.asarray(pair_basis))
+    vals = V.ev.upper_bounds(Y, normals[pf])
+    np.minimum.at(ub, pf, vals)
+    return ub
+
+
+def finish(lp, hull, final, V, status, t0, tol, options=None, warm=False) -> WFSResult:
+    pts = np.asarray(V.points)
+    tens = np.asarray(V.tensions)
+    vid = hull.vertices
+    remap = -np.ones(len(pts), dtype=np.int64)
+    remap[vid] = np.arange(len(vid))
+    faces = remap[hull.simplices]
+    normals = hull.equations[:, :3].copy()
+    # orient every triangle counter-clockwise seen from outside (right-hand rule = outward normal)
+    p0, p1, p2 = (pts[hull.simplices[:, i]] for i in range(3))
+    flip = np.einsum("ij,ij->i", np.cross(p1 - p0, p2 - p0), normals) < 0
+    faces[flip] = faces[flip][:, [0, 2, 1]]
+    offsets = -hull.equations[:, 3].copy()
+    support = np.array([final.get(tuple(sorted(s)), np.nan) for s in hull.simplices])
+    gaps = support - offsets
+    if np.all(np.isfinite(gaps)):
+        tol_reached = float(max(0.0, np.max(gaps)))
+    else:
+        tol_reached = float("inf")
+        status = ITERATION_CAP
+    Vx, T = pts[vid], tens[vid]
+    jw = lp.jrf_world(T)
+    jg = jw @ lp.R_0_GF
+    ra = (options.ratio_cc, options.ratio_ap) if options is not None else (0.5, 0.3)
+    res = WFSResult(
+        status=status, vertices=Vx, faces=faces, normals=normals, offsets=offsets, support=support,
+        tensions=T, jrf_world=jw, jrf_gf=jg, ellipse_ratio=ellipse_measure(jg, *ra),
+        shear_ratio=shear_ratio(jg), tol=tol, tol_reached=tol_reached, lp_count=V.lp_count,
+        time_s=time.perf_counter() - t0, warm=warm, options=options, lp=lp,
+    )
+    if V.use_bases:
+        res.bases = [V.bases[b] for v in vid for b in V.vbases[v]]
+    return res

@@ -1,0 +1,152 @@
+"""The LP data of the GH-constrained WFS at one posture (paper eq. lin_prog_non_disloc_constr).
+
+With ``J^{T+}`` the pseudo-inverse of ``J^T`` and ``V_2`` an orthonormal basis of ker J:
+
+* hand force          ``F(t)      = A_F t + b_F``,  ``A_F = -J^{T+} L^T``,  ``b_F = -J^{T+} tau_b``
+* equilibrium         ``V_2^T (L^T t + tau_b) = 0``  (so ``J^T F = -L^T t - tau_b`` exactly)
+* GH reaction (world) ``F_H/S(t)  = M t + m0``,      ``M = C_JRF - A_F``, ``m0 = w - b_F``
+
+``tau_b`` (gravity torque) and ``w`` (weight of the humerus-and-distal chain, which also loads
+the GH joint) are zero unless ``gravity=True``: the paper neglects segment weights.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .constraints import POLYGON_KINDS, CompressionLimit, GHCone
+
+CONSTRAINT_MODES = ("none", "disloc", "disloc+comp")
+
+
+@dataclass(frozen=True)
+class WFSOptions:
+    constraints: str = "disloc+comp"
+    ratio_cc: float = 0.5
+    ratio_ap: float = 0.3
+    sides: int = 16
+    polygon: str = "inscribed"
+    f_max: float = 1500.0
+    gravity: bool = False
+    tol: float = 1.0  # N
+    max_lps: int = 20000
+    lp: str = "highs"
+
+    def __post_init__(self):
+        if self.constraints not in CONSTRAINT_MODES:
+            raise ValueError(f"constraints must be one of {CONSTRAINT_MODES}, got {self.constraints!r}")
+        if self.polygon not in POLYGON_KINDS:
+            raise ValueError(f"polygon must be one of {POLYGON_KINDS}, got {self.polygon!r}")
+        if not (self.ratio_cc > 0 and self.ratio_ap > 0):
+            raise ValueError("ellipse ratios must be positive")
+        if int(self.sides) != self.sides or self.sides < 3:
+            raise ValueError("sides must be an integer >= 3")
+        if not self.f_max > 0:
+            raise ValueError("f_max must be positive (N)")
+        if not self.tol > 0:
+            raise ValueError("tol must be positive (N)")
+        if self.max_lps < 10:
+            raise ValueError("max_lps must be at least 10")
+
+    def limits(self) -> list:
+        out = []
+        if self.constraints in ("disloc", "disloc+comp"):
+            out.append(GHCone(self.ratio_cc, self.ratio_ap, int(self.sides), self.polygon))
+        if self.constraints == "disloc+comp":
+            out.append(CompressionLimit(self.f_max))
+        return out
+
+    def with_(self, **kw) -> "WFSOptions":
+        return replace(self, **kw)
+
+
+def null_space_basis(J: np.ndarray, rtol: float = 1e-10, previous: np.ndarray | None = None):
+    """Orthonormal basis V_2 of ker J and the pseudo-inverse J^{T+}.
+
+    With ``previous`` (an earlier basis of the same dimension), the new basis is rotated to be
+    as close as possible to it (orthogonal Procrustes), so that LP rows change smoothly along
+    a motion and stored LP bases stay meaningful.
+    """
+    U, s, Vt = np.linalg.svd(J)
+    r = int(np.sum(s > rtol * max(s[0], 1e-300)))
+    V2 = Vt[r:].T
+    JTpinv = U[:, :r] @ np.diag(1.0 / s[:r]) @ Vt[:r]  # (J^T)^+ = (J^+)^T, shape (3, n)
+    if previous is not None and previous.shape == V2.shape and V2.shape[1] > 0:
+        W, _, Zt = np.linalg.svd(V2.T @ previous)
+        V2 = V2 @ (W @ Zt)
+    return V2, JTpinv, r
+
+
+@dataclass
+class LPData:
+    """Everything an LP backend needs, plus the maps used to evaluate a solution."""
+
+    A_F: np.ndarray  # (3, m)
+    b_F: np.ndarray  # (3,)
+    A_eq: np.ndarray  # (k, m)
+    b_eq: np.ndarray  # (k,)
+    G: np.ndarray  # (p, m)
+    h: np.ndarray  # (p,)
+    lb: np.ndarray  # (m,)
+    ub: np.ndarray  # (m,)
+    jrf_M: np.ndarray  # (3, m)
+    jrf_m0: np.ndarray  # (3,)
+    R_0_GF: np.ndarray  # (3, 3)
+    V2: np.ndarray  # (n, n - r)
+    rank: int
+    limit_names: list = field(default_factory=list)
+
+    @property
+    def m(self) -> int:
+        return self.A_F.shape[1]
+
+    def force(self, t: np.ndarray) -> np.ndarray:
+        return (self.A_F @ np.asarray(t).T).T + self.b_F
+
+    def jrf_world(self, t: np.ndarray) -> np.ndarray:
+        return (self.jrf_M @ np.asarray(t).T).T + self.jrf_m0
+
+    def jrf_gf(self, t: np.ndarray) -> np.ndarray:
+        return self.jrf_world(t) @ self.R_0_GF
+
+    def violation(self, t: np.ndarray) -> dict:
+        """Largest violation of each constraint group at tensions ``t`` (N or N m)."""
+        t = np.asarray(t, dtype=float)
+        out = {
+            "bounds": float(max(np.max(self.lb - t), np.max(t - self.ub), 0.0)),
+            "equality": float(np.max(np.abs(self.A_eq @ t - self.b_eq))) if self.A_eq.size else 0.0,
+            "inequality": float(max(np.max(self.G @ t - self.h), 0.0)) if self.G.size else 0.0,
+        }
+        return out
+
+
+def build_lp(state, options: WFSOptions, previous_V2: np.ndarray | None = None) -> LPData:
+    """LP data of ``state`` (an :class:`~wfs_ros.models.base.ArmState`) under ``options``."""
+    J, L = np.asarray(state.J, float), np.asarray(state.L, float)
+    n = J.shape[1]
+    m = L.shape[0]
+    V2, JTpinv, r = null_space_basis(J, previous=previous_V2)
+    tau_b = np.asarray(state.tau_bias, float) if options.gravity else np.zeros(n)
+    w = np.asarray(getattr(state, "gravity_jrf", np.zeros(3)), float) if options.gravity else np.zeros(3)
+    A_F = -JTpinv @ L.T
+    b_F = -JTpinv @ tau_b
+    A_eq = V2.T @ L.T
+    b_eq = -V2.T @ tau_b
+    jrf_M = np.asarray(state.C_JRF, float) - A_F
+    jrf_m0 = w - b_F
+    lp = LPData(
+        A_F=A_F, b_F=b_F, A_eq=A_eq, b_eq=b_eq,
+        G=np.zeros((0, m)), h=np.zeros(0),
+        lb=np.asarray(state.t_min, float).copy(), ub=np.asarray(state.t_max, float).copy(),
+        jrf_M=jrf_M, jrf_m0=jrf_m0, R_0_GF=np.asarray(state.R_0_GF, float), V2=V2, rank=r,
+    )
+    Gs, hs = [], []
+    for limit in options.limits():
+        G, h = limit.inequalities(lp)
+        Gs.append(G)
+        hs.append(h)
+        lp.limit_names += [limit.name] * len(h)
+    if Gs:
+        lp.G, lp.h = np.vstack(Gs), np.concatenate(hs)
+    return lp

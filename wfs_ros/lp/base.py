@@ -1,0 +1,74 @@
+"""LP backend interface.
+
+The ICHM solves many LPs that differ only in their objective (``max c . F(t)``); a backend
+keeps one model alive for that (:meth:`LPBackend.load` then :meth:`LPBackend.maximize`).
+One-off LPs of another shape (e.g. the exact capacity along a ray) go through
+:meth:`LPBackend.solve`.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import numpy as np
+
+OPTIMAL = "optimal"
+INFEASIBLE = "infeasible"
+FAILED = "failed"  # numerical trouble, iteration limit, not converged
+
+
+@dataclass
+class LPSolution:
+    status: str
+    x: np.ndarray | None = None
+    value: float = float("nan")  # objective value of the *maximisation*
+    detail: str = ""
+    basis: object | None = None  # backend-specific warm-start data
+
+    @property
+    def ok(self) -> bool:
+        return self.status == OPTIMAL
+
+
+@dataclass
+class GeneralLP:
+    """max ``c . x`` s.t. ``A_eq x = b_eq``, ``G x <= h``, ``lb <= x <= ub``."""
+
+    c: np.ndarray
+    A_eq: np.ndarray
+    b_eq: np.ndarray
+    G: np.ndarray
+    h: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+
+
+class LPBackend(abc.ABC):
+    name = "lp"
+    #: True if maximize(c, want_basis=True) returns the optimal basis as
+    #: (column statuses, row statuses) with HiGHS' codes 0 lower, 1 basic, 2 upper.
+    provides_basis = False
+
+    @abc.abstractmethod
+    def load(self, lp) -> None:
+        """Set up (or update, keeping any warm-start data) the ICHM model of ``lp`` (LPData)."""
+
+    @abc.abstractmethod
+    def maximize(self, c: np.ndarray, want_basis: bool = False) -> LPSolution:
+        """max ``c . F(t)`` over the loaded feasible set; ``x`` is the tension vector."""
+
+    @abc.abstractmethod
+    def solve(self, problem: GeneralLP) -> LPSolution:
+        """Solve a one-off LP."""
+
+    def get_basis(self):
+        """Warm-start data for the current model (None if the backend keeps none)."""
+        return None
+
+    def set_basis(self, basis) -> None:
+        """Restore warm-start data from :meth:`get_basis`."""
+
+
+def objective(lp, c: np.ndarray) -> np.ndarray:
+    """Cost vector over tensions of ``max c . F(t)`` (the constant ``c . b_F`` is added back)."""
+    return lp.A_F.T @ np.asarray(c, dtype=float)
