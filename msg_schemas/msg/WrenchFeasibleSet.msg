@@ -1,0 +1,65 @@
+# Upper-limb Wrench Feasible Set (force part, 3-D) at one posture, optionally with the
+# glenohumeral (GH) non-dislocation / compression-limit constraints.
+#
+# Units: SI (N, m, s, rad).  Every vector is expressed in the model world frame unless a
+# field says otherwise: thorax-fixed, REP-103 (x anterior, y left, z up), origin at the right
+# sternoclavicular joint centre.
+
+# stamp    = the sensor_msgs/JointState stamp this set answers (not the compute time);
+# frame_id = the model world frame (thorax-fixed, REP-103).
+std_msgs/Header header
+
+# ---- status -------------------------------------------------------------------------------
+uint8 STATUS_OK=0             # converged to the requested tolerance
+uint8 STATUS_ITERATION_CAP=1  # polytope valid but the tolerance was not reached (LP budget hit)
+uint8 STATUS_GH_INFEASIBLE=2  # no muscle tension meets the GH constraints: empty set, no vertices
+uint8 STATUS_SOLVER_FAILURE=3 # the LP solver failed; geometry fields are not meaningful
+uint8 STATUS_INPUT_REJECTED=4 # the joint state was rejected (missing/non-finite coordinates)
+uint8 STATUS_INPUT_CLAMPED=5  # coordinates were out of range: set computed at the clamped posture
+uint8 STATUS_INFEASIBLE=6      # no muscle tension meets equilibrium and bounds: empty set, no vertices
+uint8 STATUS_DEGENERATE=7     # the feasible forces span fewer than 3 dimensions: no polytope
+uint8 STATUS_SUPERSEDED=8     # not computed: a newer joint state arrived before this one was processed
+uint8 STATUS_STAMP_DROPPED=9  # not computed: stamp older than an already accepted one (out of order)
+uint8 STATUS_INTERNAL_ERROR=10 # not computed: unexpected error in the node (see status_text and the log)
+# Only STATUS_OK, STATUS_ITERATION_CAP and STATUS_INPUT_CLAMPED carry a polytope; every other
+# status has empty geometry and NaN capacities.
+uint8 status                  # one of the STATUS_* codes above
+string status_text            # human-readable detail of status
+
+# ---- posture and model --------------------------------------------------------------------
+string model                  # arm model / backend name
+string[] coordinate_names     # the 7 independent coordinates, same order as coordinates
+float64[] coordinates         # rad, the posture actually used (after clamping, if any)
+
+# ---- configuration ------------------------------------------------------------------------
+string constraints            # GH constraint mode: "none" | "disloc" | "disloc+comp"
+float64 f_max                 # N, maximum allowed GH compression (used with "disloc+comp")
+float64 tolerance             # N, requested ICHM convergence tolerance
+float64 tolerance_reached     # N, largest remaining distance between inner and outer bound
+uint32 lp_count               # number of linear programs solved for this set
+float64 compute_time          # s, wall-clock time of the computation
+bool warm_start               # true if seeded from the previous set
+
+# ---- geometry -----------------------------------------------------------------------------
+geometry_msgs/Point hand_position   # m, hand point in the model world frame
+
+# The polytope lives in force space: a "Point" here is a force vector F at the hand (N),
+# model world frame, not a position.
+geometry_msgs/Point[] vertices      # N
+uint32[] triangles                  # indices into vertices, 3 per face, counter-clockwise
+                                    # seen from outside (outward normal)
+geometry_msgs/Vector3[] face_normals  # unit, outward, one per triangle
+float64[] face_offsets              # N, one per triangle: the set is {F : n_i . F <= offset_i}
+
+# ---- GH joint reaction force, one entry per vertex ----------------------------------------
+# JRF of the humeral head on the glenoid fossa (F_H/S) for the tensions producing each vertex,
+# in the glenoid-fossa frame: x_GF = normal of the fossa (compression component, negative when
+# the head presses on the fossa), y_GF and z_GF in the fossa plane (shear components).  N.
+geometry_msgs/Vector3[] jrf_gf
+float64[] shear_compression_ratio   # per vertex: |shear| / |compression| = sqrt(y^2+z^2)/|x| of jrf_gf
+
+# ---- capacities along directions ----------------------------------------------------------
+geometry_msgs/Vector3[] directions  # unit, model world frame, the configured output directions
+float64[] capacities                # N, max force magnitude along each of directions
+string[] named_directions           # "front", "back", "up", "down", "left", "right"
+float64[] named_capacities          # N, max force along each of named_directions
