@@ -1,0 +1,724 @@
+"""OpenSim backend: any ``.osim`` arm model with the 7 independent MoBL-ARMS coordinates.
+
+This is the reference backend (MoBL-ARMS, the model of the paper).  Everything is computed
+with the PyPI ``opensim`` package; nothing is hard-coded for one file except the default
+hand point (see :data:`DEFAULT_HAND_POINT`).
+
+How each quantity of :class:`~wfs_ros.models.base.ArmState` is obtained
+------------------------------------------------------------------------
+
+Posture.  The 7 independent coordinates are set directly; every coordinate driven by a
+``CoordinateCouplerConstraint`` is set to ``scale_factor * f(independent values)`` with the
+constraint's own function (couplers whose independent coordinate is itself coupled are
+resolved in dependency order).  This satisfies the constraints exactly (no assembly solver).
+
+``G`` (``n_full x 7``, :meth:`OpenSimArmModel.coupling_jacobian`) = dq_full/dq from the
+coupler functions' analytic derivatives (chain rule through chained couplers).
+
+``L`` (``m x 7``) = dl/dq: central differences (step :attr:`OpenSimArmModel.fd_step`,
+default 1e-3 rad, chosen against the ~1e-8 m noise of OpenSim's ellipsoid-wrap lengths; one-sided second-order differences pointing into the range when a
+coordinate is within one step of its range bound) of each muscle's path length, with the
+coupled coordinates following the couplers at every perturbed posture.  Wrapping surfaces, conditional and moving path points
+are therefore included exactly as OpenSim computes the path length.  ``Muscle.computeMomentArm``
+is *not* used: it perturbs one coordinate at a time and is unreliable with couplers.
+
+``J`` (``3 x 7``) = d(hand point)/dq, exact: Simbody station velocity of the hand point with
+the generalized speeds set to ``u = G e_j`` (the couplers' velocity constraints hold), world
+frame.
+
+``t_min, t_max``:
+* ``"constant"``: ``(0, max_isometric_force)``.
+* ``"hill"``: posture-dependent isometric limits from OpenSim's own Millard2012 muscle at
+  static equilibrium (``Model.equilibrateMuscles`` with all speeds zero, hence zero fibre
+  velocity and zero fibre damping force; the elastic tendon is included where the model has
+  one).  ``t_max`` = tendon force at activation 1 (= active force-length + passive fibre force
+  projected on the tendon), ``t_min`` = tendon force at activation 0 (= the passive fibre force
+  at that equilibrium, 0 when the fibre is slack).
+
+``C_JRF`` (``3 x m``): net pull of a 1 N tension of each muscle on the *distal chain* D, in
+the world frame.  D is every body outboard of the glenohumeral joint: walking up from the
+joint that owns ``elv_angle``, the massless phantom bodies (``scapphant``, ``humphant``,
+``humphant1`` in MoBL-ARMS, mass 1e-4 kg, no muscle attachments) are part of the GH joint,
+so D is the subtree rooted at the first phantom below the scapula (``scapphant``: humerus,
+forearm and hand plus the phantoms).  The *GH joint* is the joint whose child is that root
+(``unrothum``); its location is the GH centre.  For each straight segment of the current
+muscle path (``GeometryPath.getCurrentPath``: fixed, conditional, moving and wrap points),
+a tension t pulls the segment's first point towards the second and vice versa; the sum of
+the pulls applied to bodies in D, per newton, is the column.  Segments inside D or outside
+D cancel, so muscles that do not cross the GH joint have a zero column and a muscle whose
+path crosses the boundary once has a unit column.  With weight neglected, static
+equilibrium of D gives F_H/S (force of the humerus on the scapula) = C_JRF t + F_EXT, where
+F_EXT is the force applied to the hand by the environment (paper eq. c_jrf).
+:meth:`OpenSimArmModel.c_jrf_via_reactions` computes the same matrix with
+``Joint.calcReactionOnParentExpressedInGround`` (see its docstring); tests compare the two.
+
+``R_0_GF``: :func:`~wfs_ros.models.base.glenoid_frame` of the glenoid landmarks (scapula-body
+coordinates) mapped to the world frame with the scapula body pose.
+
+``tau_bias`` = dV/dq, the gradient of the gravitational potential energy of all moving bodies
+(clavicle and scapula included: they move with ``shoulder_elv`` through the couplers) with
+the couplers followed, i.e. ``-G^T Q_g`` where ``Q_g`` is the generalized gravity force of the
+full coordinate set.  It is the torque the muscles must supply to hold the arm still, so that
+``J^T F = -L^T t - tau_bias`` for the force F the hand applies to the environment.  Computed
+exactly from the power of gravity at ``u = G e_j`` (mass-centre station velocities).
+
+Frames.  OpenSim ground (thorax: x anterior, y up, z right) is mapped with
+``R_WORLD_FROM_OSIM``; the origin is moved to the right sternoclavicular joint centre, the
+location in ground of the parent frame of the joint whose child is the clavicle (the root
+joint of the shoulder girdle, ``sternoclavicular``).
+
+Not thread-safe: one instance owns one OpenSim state.
+"""
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .base import (
+    COORDINATES,
+    FORCE_MODELS,
+    N_COORDS,
+    R_WORLD_FROM_OSIM,
+    ArmModel,
+    ArmState,
+    ModelError,
+    glenoid_frame,
+)
+
+#: Default hand point, in the frame of the hand body (metres): the centre of the third
+#: metacarpophalangeal (MCP3) joint.  MoBL-ARMS has a single rigid hand body and no finger
+#: joints, so the point is taken from MyoArm's finger chain, which shares MoBL-ARMS' wrist
+#: offsets: MyoArm's ``capitate_r`` frame is MoBL-ARMS' ``hand`` frame (same offsets
+#: radius -> lunate/proximal_row -> capitate/hand, no rotations at zero wrist angles), and the
+#: MCP3 joint anchor (origin of ``3proxph_r``) is at capitate -> thirdmc_r (0.000477, -0.039239,
+#: 0.007377) + thirdmc_r -> 3proxph_r (0.00024, -0.02629, 0.001778) in that frame.
+DEFAULT_HAND_POINT = np.array([0.000717, -0.065529, 0.009155])
+
+#: Bodies lighter than this (kg) and without muscle attachments are "phantom" bodies.
+PHANTOM_MASS = 1e-3
+
+SKELETON_POINTS = ("thorax", "sc", "gh", "elbow", "wrist", "hand")
+
+
+def _quiet_opensim():
+    import opensim as osim
+
+    # OpenSim logs every missing geometry mesh at "warn" level and writes ./opensim.log.
+    try:
+        osim.Logger.setLevelString("error")
+        osim.Logger.removeFileSink()
+    except Exception:  # pragma: no cover - very old OpenSim without Logger
+        pass
+    return osim
+
+
+def default_osim_path() -> Path:
+    """Path of the reference model: env ``WFS_OSIM`` else ``<repo>/../shared/models/...``."""
+    import os
+
+    env = os.environ.get("WFS_OSIM")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2].parent / "shared" / "models" / "MOBL_ARMS_fixed_41.osim"
+
+
+_POS = np.array([-1.5, -0.5, 0.5, 1.5])  # interval mid-points of the samples -2..2 (units of h)
+
+
+def _robust_derivative(l: np.ndarray, h: float, thr: float) -> tuple[np.ndarray, np.ndarray]:
+    """Derivative at the middle column of samples l (n x 5) at -2h..2h, jump-robust.
+
+    The four interval slopes of a smooth length vary linearly (curvature); a jump of the
+    length in one interval shows as a spike.  Rows whose slopes have second differences
+    <= ``thr`` get the fourth-order central stencil.  Otherwise the interval whose removal
+    leaves the most linear slopes is taken as the jump and a one-sided stencil on the points
+    beyond it is used; if even the best removal leaves a residual > ``thr`` (several jumps)
+    the row is marked unreliable and the median slope is returned.
+    """
+    d = (l[:, 0] - 8 * l[:, 1] + 8 * l[:, 3] - l[:, 4]) / (12 * h)
+    slopes = np.diff(l, axis=1) / h
+    unreliable = np.zeros(l.shape[0], dtype=bool)
+    for i in np.flatnonzero(np.abs(np.diff(slopes, 2, axis=1)).max(axis=1) > thr):
+        a, b, c, dd, ee = l[i]
+        res = []
+        for k in range(4):
+            p, v = np.delete(_POS, k), np.delete(slopes[i], k)
+            res.append(abs(v[1] - (v[0] + (v[2] - v[0]) * (p[1] - p[0]) / (p[2] - p[0]))))
+        k = int(np.argmin(res))
+        if res[k] > thr:
+            unreliable[i] = True
+            d[i] = np.median(slopes[i])
+            continue
+        d[i] = {
+            0: (-2 * b - 3 * c + 6 * dd - ee) / (6 * h),  # jump in [-2h,-h]: points -h..2h
+            1: (-3 * c + 4 * dd - ee) / (2 * h),  # jump in [-h,0]: points 0, h, 2h
+            2: (3 * c - 4 * b + a) / (2 * h),  # jump in [0,h]: points 0, -h, -2h
+            3: (a - 6 * b + 3 * c + 2 * dd) / (6 * h),  # jump in [h,2h]: points -2h..h
+        }[k]
+    return d, unreliable
+
+
+class _Coupler:
+    __slots__ = ("dep", "indep", "func", "scale")
+
+    def __init__(self, dep: int, indep: list[int], func, scale: float):
+        self.dep, self.indep, self.func, self.scale = dep, indep, func, scale
+
+
+class OpenSimArmModel(ArmModel):
+    """An OpenSim ``.osim`` arm model behind the :class:`ArmModel` interface.
+
+    Parameters
+    ----------
+    path:
+        ``.osim`` file with (at least) the 7 independent coordinates of
+        :data:`~wfs_ros.models.base.COORDINATES`, e.g. MoBL-ARMS or a subject-scaled copy.
+    forces:
+        ``"constant"`` or ``"hill"`` (see module docstring).
+    hand_point:
+        ``None`` (MCP3 joint centre, :data:`DEFAULT_HAND_POINT`), a 3-vector in the hand
+        body frame (metres), or ``(body_name, xyz)`` / ``{"body": name, "point": xyz}``.
+    landmarks:
+        ``None`` (``load_landmarks()``), a path to a landmark YAML file, or a mapping with
+        keys gf1, gf2, gf3 in scapula-body coordinates (metres).
+    """
+
+    #: finite-difference step of L (rad).  Path lengths through ellipsoid wraps carry up to
+    #: ~4e-8 m of solver noise in MoBL-ARMS (e.g. TMIN at high elevation), so a 1e-5 step would
+    #: give ~1e-3 m/rad (1 mm) noise in L; with 1e-3 and a fourth-order stencil the noise is a
+    #: few 1e-5 m/rad and the truncation error negligible (tests/test_opensim.py).
+    fd_step = 1e-3
+
+    def __init__(self, path, forces: str = "constant", hand_point=None, landmarks=None):
+        if forces not in FORCE_MODELS:
+            raise ModelError(f"unknown force model {forces!r}; choose one of {list(FORCE_MODELS)}")
+        self.forces = forces
+        self.path = Path(path)
+        if self.path.suffix.lower() != ".osim":
+            raise ModelError(f"not an .osim file: {self.path}")
+        if not self.path.is_file():
+            raise ModelError(f"model file not found: {self.path}")
+        self.name = self.path.stem
+        self._osim = osim = _quiet_opensim()
+        try:
+            self._model = osim.Model(str(self.path))
+            self._state = self._model.initSystem()
+        except Exception as exc:  # OpenSim raises RuntimeError with its own message
+            raise ModelError(f"OpenSim cannot load {self.path}: {exc}") from exc
+        m, s = self._model, self._state
+        self._setup_coordinates(m, s)
+        self._setup_bodies(m, s, hand_point)
+        self._setup_muscles(m)
+        self._landmarks = self._resolve_landmarks(landmarks)
+        self._gravity = np.array([m.getGravity().get(i) for i in range(3)])
+        self._reaction_model = None
+
+    # ------------------------------------------------------------------ setup
+    def _setup_coordinates(self, m, s):
+        osim = self._osim
+        cs = m.getCoordinateSet()
+        self._coords = [cs.get(i) for i in range(cs.getSize())]
+        self._full_names = tuple(c.getName() for c in self._coords)
+        index = {n: i for i, n in enumerate(self._full_names)}
+        missing = [c for c in COORDINATES if c not in index]
+        if missing:
+            raise ModelError(f"{self.path.name}: missing independent coordinates {missing}")
+        self._indep = np.array([index[c] for c in COORDINATES])
+        couplers: dict[int, _Coupler] = {}
+        for k in range(m.getConstraintSet().getSize()):
+            con = m.getConstraintSet().get(k)
+            cc = osim.CoordinateCouplerConstraint.safeDownCast(con)
+            if cc is None:
+                continue
+            if not con.get_isEnforced():
+                continue
+            dep = cc.getDependentCoordinateName()
+            names = cc.getIndependentCoordinateNames()
+            indep = [names.get(i) for i in range(names.getSize())]
+            unknown = [n for n in [dep, *indep] if n not in index]
+            if unknown:
+                raise ModelError(f"{self.path.name}: coupler {cc.getName()} names unknown coordinates {unknown}")
+            scale = osim.PropertyHelper.getValueDouble(cc.getPropertyByName("scale_factor"))
+            couplers[index[dep]] = _Coupler(index[dep], [index[n] for n in indep], cc.getFunction(), scale)
+        for name in COORDINATES:
+            if index[name] in couplers:
+                raise ModelError(f"{self.path.name}: coordinate {name} is driven by a coupler, expected independent")
+        # evaluation order: a coupler after the couplers of its independent coordinates
+        order, done = [], set(int(i) for i in range(len(self._coords)) if i not in couplers)
+        pending = dict(couplers)
+        while pending:
+            ready = [d for d, c in pending.items() if all(i in done for i in c.indep)]
+            if not ready:
+                raise ModelError(f"{self.path.name}: cyclic coordinate couplers {sorted(pending)}")
+            for d in ready:
+                order.append(pending.pop(d))
+                done.add(d)
+        self._couplers = order
+        free = [i for i in range(len(self._coords)) if i not in couplers and i not in set(self._indep.tolist())]
+        # Other free coordinates are held at their default value (locked ones at their value).
+        self._q_default = np.array([c.getDefaultValue() for c in self._coords])
+        self._extra_free = free
+        self.coordinates = COORDINATES
+        self.ranges = np.array([[self._coords[i].getRangeMin(), self._coords[i].getRangeMax()] for i in self._indep])
+
+    def _joint_of_coordinate(self, name):
+        for j in self._model.getJointSet():
+            for k in range(j.numCoordinates()):
+                if j.get_coordinates(k).getName() == name:
+                    return j
+        raise ModelError(f"{self.path.name}: no joint owns coordinate {name}")
+
+    def _setup_bodies(self, m, s, hand_point):
+        bodies = {b.getName(): b for b in m.getBodySet()}
+        self._bodies = bodies
+        joints = list(m.getJointSet())
+        parent_of = {}  # child body name -> (joint, parent body name or None for ground)
+        for j in joints:
+            cb = j.getChildFrame().findBaseFrame().getName()
+            pb = j.getParentFrame().findBaseFrame().getName()
+            parent_of[cb] = (j, pb if pb in bodies else None)
+        self._parent_of = parent_of
+        # --- GH joint and distal chain D
+        sh0 = self._joint_of_coordinate("elv_angle")
+        root = sh0.getParentFrame().findBaseFrame().getName()
+        if root not in bodies:
+            raise ModelError(f"{self.path.name}: elv_angle joint hangs from ground; no scapula")
+        attached = self._muscle_attachment_bodies(m)
+        while (
+            root in parent_of
+            and parent_of[root][1] is not None
+            and bodies[root].getMass() < PHANTOM_MASS
+            and root not in attached
+        ):
+            up = parent_of[root][1]
+            if bodies[up].getMass() < PHANTOM_MASS and up not in attached:
+                root = up
+            else:
+                break
+        # root is now the first body below the scapula on the GH side (scapphant), unless the
+        # elv_angle joint hangs from a massive body directly: then the child of that joint.
+        if bodies[root].getMass() >= PHANTOM_MASS or root in attached:
+            root = sh0.getChildFrame().findBaseFrame().getName()
+        self._gh_joint, self._scapula = parent_of[root][0], parent_of[root][1]
+        children: dict[str, list[str]] = {}
+        for cb, (_, pb) in parent_of.items():
+            children.setdefault(pb, []).append(cb)
+        distal, stack = set(), [root]
+        while stack:
+            b = stack.pop()
+            distal.add(b)
+            stack.extend(children.get(b, []))
+        self._distal = frozenset(distal)
+        self._gh_root = root
+        # --- named joints for the skeleton
+        clav_joint = None
+        b = self._scapula
+        while b is not None and b in parent_of:
+            jb, pb = parent_of[b]
+            if pb is None:
+                clav_joint = jb
+                break
+            b = pb
+        if clav_joint is None:
+            raise ModelError(f"{self.path.name}: cannot find the joint of the shoulder girdle to ground")
+        self._sc_joint = clav_joint
+        self._elbow_joint = self._joint_of_coordinate("elbow_flexion")
+        self._wrist_joint = self._joint_of_coordinate("deviation")
+        # --- hand body: follow single children from the wrist joint to the leaf
+        hb = self._wrist_joint.getChildFrame().findBaseFrame().getName()
+        while len(children.get(hb, [])) == 1:
+            hb = children[hb][0]
+        body_name, point = hb, DEFAULT_HAND_POINT.copy()
+        if hand_point is not None:
+            if isinstance(hand_point, Mapping):
+                body_name = hand_point.get("body", hb)
+                point = hand_point.get("point")
+            elif (
+                isinstance(hand_point, (tuple, list))
+                and len(hand_point) == 2
+                and isinstance(hand_point[0], str)
+            ):
+                body_name, point = hand_point
+            else:
+                point = hand_point
+            try:
+                point = np.asarray(point, dtype=float).reshape(3)
+            except (TypeError, ValueError) as exc:
+                raise ModelError(f"hand_point must be 3 numbers (m), got {hand_point!r}") from exc
+            if not np.all(np.isfinite(point)):
+                raise ModelError("hand_point contains NaN or inf")
+            if body_name not in bodies:
+                raise ModelError(f"hand_point body {body_name!r} not in {self.path.name}")
+        self.hand_body = body_name
+        self.hand_point = point
+        self._hand_station = self._osim.Vec3(*point.tolist())
+        self._mass_bodies = [(b, b.getMass(), b.getMassCenter()) for b in bodies.values() if b.getMass() > 0]
+
+    def _muscle_attachment_bodies(self, m):
+        out = set()
+        for mu in m.getMuscles():
+            try:
+                ps = mu.getGeometryPath().getPathPointSet()
+            except Exception as exc:
+                raise ModelError(f"muscle {mu.getName()}: only GeometryPath muscle paths are supported") from exc
+            for i in range(ps.getSize()):
+                out.add(ps.get(i).getParentFrame().findBaseFrame().getName())
+        return out
+
+    def _setup_muscles(self, m):
+        ms = m.getMuscles()
+        self._muscles = [ms.get(i) for i in range(ms.getSize())]
+        if not self._muscles:
+            raise ModelError(f"{self.path.name}: no muscles")
+        self.muscles = tuple(mu.getName() for mu in self._muscles)
+        self._paths = [mu.getGeometryPath() for mu in self._muscles]
+        self.max_isometric_force = np.array([mu.getMaxIsometricForce() for mu in self._muscles])
+
+    def _resolve_landmarks(self, landmarks):
+        from .landmarks import load_landmarks, validate_landmarks
+
+        if landmarks is None:
+            lm = load_landmarks()
+        elif isinstance(landmarks, (str, Path)):
+            lm = load_landmarks(landmarks)
+        else:
+            lm = validate_landmarks(landmarks, source="landmarks argument")
+        return lm
+
+    # --------------------------------------------------------------- kinematics
+    @property
+    def full_coordinates(self) -> tuple[str, ...]:
+        """Names of every coordinate of the model (the rows of :meth:`coupling_jacobian`)."""
+        return self._full_names
+
+    def full_q(self, q: Sequence[float]) -> np.ndarray:
+        """All coordinate values at independent posture ``q`` (couplers evaluated exactly)."""
+        qf = self._q_default.copy()
+        qf[self._indep] = np.asarray(q, dtype=float)
+        vec = self._osim.Vector
+        for c in self._couplers:
+            x = vec(len(c.indep), 0.0)
+            for k, i in enumerate(c.indep):
+                x.set(k, float(qf[i]))
+            qf[c.dep] = c.scale * c.func.calcValue(x)
+        return qf
+
+    def coupling_jacobian(self, q: Sequence[float]) -> np.ndarray:
+        """G = dq_full/dq (n_full x 7), analytic derivatives of the coupler functions."""
+        qf = self.full_q(q)
+        n = len(self._coords)
+        G = np.zeros((n, N_COORDS))
+        G[self._indep, np.arange(N_COORDS)] = 1.0
+        vec, ivec = self._osim.Vector, self._osim.StdVectorInt
+        for c in self._couplers:
+            x = vec(len(c.indep), 0.0)
+            for k, i in enumerate(c.indep):
+                x.set(k, float(qf[i]))
+            row = np.zeros(N_COORDS)
+            for k, i in enumerate(c.indep):
+                row += c.scale * c.func.calcDerivative(ivec([k]), x) * G[i]
+            G[c.dep] = row
+        return G
+
+    def _apply_full(self, qf):
+        s = self._state
+        for c, v in zip(self._coords, qf):
+            c.setValue(s, float(v), False)
+        self._model.realizePosition(s)
+
+    def _v3(self, v):
+        return np.array([v.get(0), v.get(1), v.get(2)])
+
+    def _sc_origin(self):
+        return self._v3(self._sc_joint.getParentFrame().getPositionInGround(self._state))
+
+    def _world(self, p_ground):
+        return R_WORLD_FROM_OSIM @ (np.asarray(p_ground) - self._sc_origin())
+
+    # ------------------------------------------------------------------ state
+    #: second difference of the interval slopes (m/rad) above which a finite-difference
+    #: interval is treated as holding a path-length jump (see :meth:`length_jacobian`); the
+    #: wrap noise gives ~3e-4, a 5 um jump 5e-3
+    jump_threshold = 1e-3
+    #: (muscle, coordinate) entries of the last L that fell back to the lengthening speed
+    last_unreliable: tuple[tuple[str, str], ...] = ()
+
+    def length_jacobian(self, q: Sequence[float]) -> np.ndarray:
+        """L = dl/dq (m x 7) by finite differences of the path lengths (couplers followed).
+
+        Lengths are sampled at q + k h e_j, k = -2..2 (h = :attr:`fd_step`) and the derivative
+        at k = 0 is the fourth-order central stencil.  OpenSim's wrapping occasionally makes
+        the path length jump by a few micrometres between close postures (e.g. LAT1 near paper
+        posture 2, ~5 um), which would put a mm-size error in any stencil straddling it; so for
+        each muscle the four interval slopes are checked for linearity (second differences
+        <= :attr:`jump_threshold`) and, if one interval is a spike, the derivative is taken
+        from the three or four points on the other side of it (third/second-order one-sided
+        stencil).
+        If the slopes disagree in more than one interval (repeated jumps: MoBL-ARMS' wrapping
+        breaks down at some extreme postures, e.g. LAT3 and TMAJ near 160 deg elevation, with
+        centimetre jumps) the entry is the median of the four slopes, a RuntimeWarning is
+        issued and the entries are listed in :attr:`last_unreliable`.
+        Near a range bound (within 2h) only points inside the range are used (MoBL-ARMS has
+        piecewise-linear moving path points with knots at range bounds, e.g. DELT2 at
+        shoulder_rot = -90 deg, paper posture 3).
+        """
+        q = self._q7(q)
+        h = self.fd_step
+        L = np.zeros((len(self._muscles), N_COORDS))
+        lo, hi = self.ranges[:, 0], self.ranges[:, 1]
+        center = None
+        unreliable: list[tuple[int, int]] = []
+        for j in range(N_COORDS):
+            e = np.zeros(N_COORDS)
+            e[j] = h
+            if center is None:
+                center = self.muscle_lengths(q)
+            if lo[j] <= q[j] - 2 * h and q[j] + 2 * h <= hi[j]:
+                l = np.column_stack(
+                    [self.muscle_lengths(q - 2 * e), self.muscle_lengths(q - e), center,
+                     self.muscle_lengths(q + e), self.muscle_lengths(q + 2 * e)]
+                )
+                L[:, j], bad = _robust_derivative(l, h, self.jump_threshold)
+                for i in np.flatnonzero(bad):
+                    unreliable.append((i, j))
+                continue
+            side = 1.0 if q[j] - 2 * h < lo[j] else -1.0
+            l1, l2, l3 = (self.muscle_lengths(q + k * side * e) for k in (1, 2, 3))
+            L[:, j] = side * (-11 * center + 18 * l1 - 9 * l2 + 2 * l3) / (6 * h)
+        self.last_unreliable = tuple((self.muscles[i], COORDINATES[j]) for i, j in unreliable)
+        if unreliable:
+            warnings.warn(
+                f"{self.name}: muscle path lengths are discontinuous near q = "
+                f"{np.round(np.degrees(q), 2).tolist()} deg for {list(self.last_unreliable)}; "
+                "used the median finite-difference slope there (OpenSim wrapping is unstable)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return L
+
+    def _velocity_jacobians(self, G):
+        """Hand Jacobian (ground frame) and dV/dq at the realized posture, exactly.
+
+        For each independent coordinate j the generalized speeds are set to u = G e_j; the
+        Simbody station velocities are then the columns of the hand Jacobian, and the power
+        of gravity gives the potential-energy gradient dV/dq_j = -sum_b m_b g . v_com,b.
+        """
+        s = self._state
+        J = np.zeros((3, N_COORDS))
+        tau = np.zeros(N_COORDS)
+        hand = self._bodies[self.hand_body]
+        for j in range(N_COORDS):
+            for c, v in zip(self._coords, G[:, j]):
+                c.setSpeedValue(s, float(v))
+            self._model.realizeVelocity(s)
+            J[:, j] = self._v3(hand.findStationVelocityInGround(s, self._hand_station))
+            p = 0.0
+            for b, mass, com in self._mass_bodies:
+                p += mass * float(self._gravity @ self._v3(b.findStationVelocityInGround(s, com)))
+            tau[j] = -p
+        for c in self._coords:
+            c.setSpeedValue(s, 0.0)
+        return J, tau
+
+    # ------------------------------------------------------------------ state
+    def state(self, q: Sequence[float]) -> ArmState:
+        q = self.check_q(q)
+        L = self.length_jacobian(q)
+        # the central posture last: the state stays realized at q
+        self._apply_full(self.full_q(q))
+        J, tau = self._velocity_jacobians(self.coupling_jacobian(q))
+        J = R_WORLD_FROM_OSIM @ J
+        # the central posture last: the state stays realized at q
+        self._apply_full(self.full_q(q))
+        s = self._state
+        origin = self._sc_origin()
+
+        def world(p):
+            return R_WORLD_FROM_OSIM @ (np.asarray(p) - origin)
+
+        hand = world(self._v3(self._bodies[self.hand_body].findStationLocationInGround(s, self._hand_station)))
+        gh = world(self._v3(self._gh_joint.getParentFrame().getPositionInGround(s)))
+        C = self._c_jrf_paths()
+        R_0_GF = glenoid_frame(*self._landmarks_world_realized())
+        skeleton = {
+            "thorax": world(np.zeros(3)),
+            "sc": world(origin),
+            "gh": gh,
+            "elbow": world(self._v3(self._elbow_joint.getParentFrame().getPositionInGround(s))),
+            "wrist": world(self._v3(self._wrist_joint.getParentFrame().getPositionInGround(s))),
+            "hand": hand,
+        }
+        t_min, t_max = self._force_limits()
+        return ArmState(
+            q=q.copy(),
+            J=J,
+            L=L,
+            t_min=t_min,
+            t_max=t_max,
+            C_JRF=C,
+            R_0_GF=R_0_GF,
+            gh_center=gh,
+            hand=hand,
+            tau_bias=tau,
+            coordinates=COORDINATES,
+            muscles=self.muscles,
+            skeleton=skeleton,
+            model_name=self.name,
+        )
+
+    def _c_jrf_paths(self) -> np.ndarray:
+        """C_JRF at the realized state from the current path points (see module docstring)."""
+        s = self._state
+        D = self._distal
+        C = np.zeros((3, len(self._paths)))
+        for i, gp in enumerate(self._paths):
+            cp = gp.getCurrentPath(s)
+            pts, inD = [], []
+            for k in range(cp.getSize()):
+                pp = cp.get(k)
+                pts.append(self._v3(pp.getLocationInGround(s)))
+                inD.append(pp.getParentFrame().findBaseFrame().getName() in D)
+            f = np.zeros(3)
+            for k in range(len(pts) - 1):
+                if inD[k] == inD[k + 1]:
+                    continue
+                d = pts[k + 1] - pts[k]
+                n = np.linalg.norm(d)
+                if n < 1e-12:
+                    continue
+                u = d / n
+                f += u if inD[k] else -u
+            C[:, i] = R_WORLD_FROM_OSIM @ f
+        return C
+
+    def _force_limits(self):
+        if self.forces == "constant":
+            return np.zeros(len(self._muscles)), self.max_isometric_force.copy()
+        m, s = self._model, self._state
+        s.setU(self._osim.Vector(s.getNU(), 0.0))
+        out = []
+        for a in (0.0, 1.0):
+            for mu in self._muscles:
+                mu.setActivation(s, a)
+            try:
+                m.equilibrateMuscles(s)
+                m.realizeDynamics(s)
+            except Exception as exc:
+                raise ModelError(f"muscle equilibrium failed at activation {a}: {exc}") from exc
+            out.append(np.array([mu.getTendonForce(s) for mu in self._muscles]))
+        t_min, t_max = np.maximum(out[0], 0.0), out[1]
+        return t_min, np.maximum(t_max, t_min)
+
+    # ------------------------------------------------------ reaction cross-check
+    def c_jrf_via_reactions(self, q: Sequence[float], muscles: Sequence[int] | None = None) -> np.ndarray:
+        """C_JRF from OpenSim's ``Joint.calcReactionOnParentExpressedInGround`` (slow; tests).
+
+        A second copy of the model is built with gravity off and every force element
+        disabled except the one muscle under test, whose tension is overridden to exactly
+        1 N (``Actuator.overrideActuation``).  The 7 independent coordinates are *locked*
+        at ``q`` (the couplers fix the others), so all accelerations vanish: this is the
+        static condition that the paper obtained by making the inertias huge.  With zero
+        speeds and accelerations, the reaction of the GH joint (:attr:`gh_joint_name`,
+        child side = the distal chain) on its parent, the scapula, is F_H/S for a 1 N
+        tension.  Locking and coupler constraints act as mobility forces (torques about the
+        rotational axes), which change the reaction moment but not the force.
+        Returns the (3 x m) matrix in the world frame (columns of ``muscles`` only if given,
+        others zero).
+        """
+        q = self.check_q(q)
+        osim = self._osim
+        if self._reaction_model is None:
+            rm = osim.Model(str(self.path))
+            rm.setGravity(osim.Vec3(0, 0, 0))
+            rs = rm.initSystem()
+            self._reaction_model = (rm, rs)
+        rm, rs = self._reaction_model
+        cs = rm.getCoordinateSet()
+        qf = self.full_q(q)
+        for k, v in enumerate(qf):
+            c = cs.get(self._full_names[k])
+            c.setLocked(rs, False)
+            c.setValue(rs, float(v), False)
+            c.setSpeedValue(rs, 0.0)
+        for i in self._indep:
+            cs.get(self._full_names[i]).setLocked(rs, True)
+        fs = rm.getForceSet()
+        for k in range(fs.getSize()):
+            fs.get(k).setAppliesForce(rs, False)
+        rmus = rm.getMuscles()
+        joint = rm.getJointSet().get(self._gh_joint.getName())
+        idx = range(len(self._muscles)) if muscles is None else muscles
+        C = np.zeros((3, len(self._muscles)))
+        for i in idx:
+            mu = rmus.get(self.muscles[i])
+            mu.setAppliesForce(rs, True)
+            mu.overrideActuation(rs, True)
+            mu.setOverrideActuation(rs, 1.0)
+            rm.realizeAcceleration(rs)
+            r = joint.calcReactionOnParentExpressedInGround(rs)
+            C[:, i] = R_WORLD_FROM_OSIM @ self._v3(r.get(1))
+            mu.overrideActuation(rs, False)
+            mu.setAppliesForce(rs, False)
+        return C
+
+    # ------------------------------------------------------------------ extras
+    @property
+    def gh_joint_name(self) -> str:
+        """Name of the joint whose reaction on its parent is F_H/S (MoBL-ARMS: unrothum)."""
+        return self._gh_joint.getName()
+
+    @property
+    def distal_bodies(self) -> frozenset[str]:
+        """Bodies of the chain distal to the GH joint (their muscle pulls form C_JRF)."""
+        return self._distal
+
+    @property
+    def scapula_body(self) -> str:
+        return self._scapula
+
+    def _landmarks_world_realized(self):
+        X = self._bodies[self._scapula].getTransformInGround(self._state)
+        Rg = np.array([[X.R().get(i, k) for k in range(3)] for i in range(3)])
+        pg = self._v3(X.p())
+        return [self._world(Rg @ self._landmarks[k] + pg) for k in ("gf1", "gf2", "gf3")]
+
+    def landmarks_world(self, q: Sequence[float]) -> dict[str, np.ndarray]:
+        """Glenoid landmarks gf1..gf3 in the world frame at ``q``."""
+        self._apply_full(self.full_q(self.check_q(q)))
+        return dict(zip(("gf1", "gf2", "gf3"), self._landmarks_world_realized()))
+
+    def scapula_rotation(self, q: Sequence[float]) -> np.ndarray:
+        """World-frame orientation of the scapula body frame at ``q`` (3x3)."""
+        q = self.check_q(q)
+        self._apply_full(self.full_q(q))
+        X = self._bodies[self._scapula].getTransformInGround(self._state)
+        Rg = np.array([[X.R().get(i, k) for k in range(3)] for i in range(3)])
+        return R_WORLD_FROM_OSIM @ Rg @ R_WORLD_FROM_OSIM.T
+
+    def _q7(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float).reshape(-1)
+        if q.shape != (N_COORDS,) or not np.all(np.isfinite(q)):
+            raise ModelError(f"expected {N_COORDS} finite coordinates {list(COORDINATES)}")
+        return q
+
+    def muscle_lengths(self, q: Sequence[float]) -> np.ndarray:
+        """Path lengths (m) at ``q`` with the couplers followed (range not enforced: for FD)."""
+        self._apply_full(self.full_q(self._q7(q)))
+        return np.array([p.getLength(self._state) for p in self._paths])
+
+    def hand_position(self, q: Sequence[float]) -> np.ndarray:
+        """Hand point in the world frame at ``q`` (range not enforced: for FD)."""
+        self._apply_full(self.full_q(self._q7(q)))
+        s = self._state
+        p = self._v3(self._bodies[self.hand_body].findStationLocationInGround(s, self._hand_station))
+        return self._world(p)
+
+    def __repr__(self) -> str:
+        return f"OpenSimArmModel({str(self.path)!r}, forces={self.forces!r})"
+
+
+__all__ = ["OpenSimArmModel", "DEFAULT_HAND_POINT", "default_osim_path", "SKELETON_POINTS"]
