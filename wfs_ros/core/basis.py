@@ -59,42 +59,62 @@ class BasisEvaluator:
         self.scale = max(1.0, float(np.max(np.abs(lp.ub))))
 
     def evaluate(self, bases: list[Basis]):
-        """Returns ``(feasible (K,), t (K, m), Y (K, r, 3))`` for the bases."""
+        """Returns ``(feasible (K,), t (K, m), Y (K, r, 3))`` for the bases.
+
+        Only the tight rows and basic tensions form the square system to solve (the basic row
+        activities follow), so bases are grouped by their number of basic tensions and each
+        group is solved as one batch."""
         K, r, m = len(bases), self.r, self.lp.m
+        t = np.zeros((K, m))
+        Y = np.zeros((K, r, 3))
+        feas = np.zeros(K, bool)
         if K == 0:
-            return np.zeros(0, bool), np.zeros((0, m)), np.zeros((0, r, 3))
-        basic = np.stack([b.basic for b in bases])  # (K, r)
-        upper = np.stack([b.upper for b in bases])  # (K, m + r)
-        XN = np.where(upper, self.zhi, self.zlo)
-        XN = np.where(np.isfinite(XN), XN, np.broadcast_to(self.zhi, XN.shape))
-        rows = np.arange(K)[:, None]
-        XN[rows, basic] = 0.0
-        rhs = -(XN @ self.Abar.T)  # (K, r)
-        Bt = self.Abar.T[basic]  # (K, r, r): row i = column basic[i] of Abar, i.e. B^T
-        B = np.transpose(Bt, (0, 2, 1))
-        ok = np.ones(K, bool)
-        try:
-            xB = np.linalg.solve(B, rhs[..., None])[..., 0]
-            Y = np.linalg.solve(Bt, self.C[basic])  # B^T y = c_B, for the 3 unit objectives
-        except np.linalg.LinAlgError:
-            xB = np.zeros((K, r))
-            Y = np.zeros((K, r, 3))
-            for k in range(K):
-                try:
-                    xB[k] = np.linalg.solve(B[k], rhs[k])
-                    Y[k] = np.linalg.solve(Bt[k], self.C[basic[k]])
-                except np.linalg.LinAlgError:
-                    ok[k] = False
-        Z = XN
-        Z[rows, basic] = xB
+            return feas, t, Y
+        lp, A = self.lp, self.A_all
+        upper = np.stack([b.upper for b in bases])
+        col_up = upper[:, :m]
+        is_basic = np.zeros((K, m + r), bool)
+        np.put_along_axis(is_basic, np.stack([b.basic for b in bases]), True, axis=1)
+        basic_cols = is_basic[:, :m]
+        nb = basic_cols.sum(axis=1)
+        # non-basic tensions at their bounds; tight rows at theirs (inequality rows at h)
+        tN = np.where(col_up, lp.ub, lp.lb)
+        tN[basic_cols] = 0.0
+        row_val = np.concatenate([lp.b_eq, lp.h])
+        for size in np.unique(nb):
+            ks = np.flatnonzero(nb == size)
+            if size == 0:
+                t[ks] = tN[ks]
+                feas[ks] = True
+                continue
+            # indices of the basic tensions and of the tight rows, in increasing order
+            cols = np.argsort(~basic_cols[ks], axis=1, kind="stable")[:, :size]  # (g, size)
+            tight = ~is_basic[ks, m:]
+            if np.any(tight.sum(axis=1) != size):
+                continue
+            rows = np.argsort(~tight, axis=1, kind="stable")[:, :size]  # (g, size)
+            Asub = A[rows[:, :, None], cols[:, None, :]]  # (g, size, size)
+            rhs = row_val[rows] - np.einsum("gij,gj->gi", A[rows], tN[ks])
+            try:
+                xb = np.linalg.solve(Asub, rhs[..., None])[..., 0]
+                W = np.linalg.solve(np.transpose(Asub, (0, 2, 1)), lp.A_F.T[cols])  # (g, size, 3)
+            except np.linalg.LinAlgError:
+                continue  # a singular group is simply not used (rare; bases come from the solver)
+            tk = tN[ks].copy()
+            np.put_along_axis(tk, cols, xb, axis=1)
+            t[ks] = tk
+            feas[ks] = True
+            Yk = np.zeros((len(ks), r, 3))
+            np.put_along_axis(Yk, rows[:, :, None], W, axis=1)
+            Y[ks] = Yk
         eps = 1e-7 * self.scale
-        feas = ok & np.all(Z >= self.zlo - eps, axis=1) & np.all(Z <= self.zhi + eps, axis=1)
-        feas &= np.all(np.isfinite(Z), axis=1)
-        t = np.clip(Z[:, :m], self.lp.lb, self.lp.ub)
+        feas &= np.all(np.isfinite(t), axis=1)
+        feas &= np.all(t >= lp.lb - eps, axis=1) & np.all(t <= lp.ub + eps, axis=1)
+        t = np.clip(t, lp.lb, lp.ub)
         if self.k_eq:
-            feas &= np.max(np.abs(t @ self.lp.A_eq.T - self.lp.b_eq), axis=1) <= 1e-9 * self.scale
-        if self.lp.G.size:
-            feas &= np.max(t @ self.lp.G.T - self.lp.h, axis=1) <= 1e-9 * self.scale
+            feas &= np.max(np.abs(t @ lp.A_eq.T - lp.b_eq), axis=1) <= 1e-9 * self.scale
+        if lp.G.size:
+            feas &= np.max(t @ lp.G.T - lp.h, axis=1) <= 1e-9 * self.scale
         return feas, t, Y
 
     def upper_bounds(self, Y: np.ndarray, N: np.ndarray) -> np.ndarray:

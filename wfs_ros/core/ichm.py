@@ -108,10 +108,33 @@ class _Vertices:
     def seed(self, seeds) -> None:
         """Re-evaluates previous bases with the current matrices; re-solves those no longer feasible."""
         feas, T, Y = self.ev.evaluate(seeds)
-        for b, ok, t, y in zip(seeds, feas, T, Y):
-            if ok:
-                self.add(self.lp.force(t), t, b, y)
-        for b in (s for s, ok in zip(seeds, feas) if not ok):
+        ok = np.flatnonzero(feas)
+        if len(ok):
+            F = T[ok] @ self.lp.A_F.T + self.lp.b_F
+            self.scale = max(self.scale, float(np.max(np.abs(F))))
+            _, first, inverse = np.unique(np.round(F / (1e-9 * self.scale)), axis=0,
+                                          return_index=True, return_inverse=True)
+            inverse = inverse.reshape(-1)
+            base = len(self.points)
+            order = np.argsort(first)  # keep the seeds' order
+            slot = np.empty(len(first), dtype=np.int64)
+            slot[order] = base + np.arange(len(first))
+            need = base + len(first)
+            while len(self._P) < need:
+                self._P = np.vstack([self._P, np.empty_like(self._P)])
+            for u in order:
+                k = ok[first[u]]
+                self._P[len(self.points)] = F[first[u]]
+                self.points.append(F[first[u]])
+                self.tensions.append(T[k])
+                self.vbases.append([])
+            for j, k in enumerate(ok):
+                v = slot[inverse[j]]
+                if len(self.vbases[v]) < 2:
+                    self.bases.append(seeds[k])
+                    self.Y.append(Y[k])
+                    self.vbases[v].append(len(self.bases) - 1)
+        for b in (s for s, f in zip(seeds, feas) if not f):
             r = self.query(b.c)
             if r is None:
                 return
@@ -160,8 +183,9 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     by_normal: dict[tuple, tuple] = {}  # rounded normal -> LP result
     status = OK
     n_certified = 0
+    stale, rebuilds = False, 0
     while True:
-        keys = [tuple(sorted(s)) for s in hull.simplices]
+        keys = list(map(tuple, np.sort(hull.simplices, axis=1).tolist()))
         todo = [i for i, k in enumerate(keys) if k not in final]
         if not todo:
             break
@@ -196,8 +220,20 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                 final[keys[i]] = s
             elif new:
                 added = True
-        if status == ITERATION_CAP or not added:
+            else:
+                stale = True  # a known point lies beyond this face: qhull dropped it
+        if status == ITERATION_CAP:
             break
+        if not added:
+            if not stale or rebuilds >= 3:
+                break
+            # rebuild the hull from all points (incremental qhull can skip near-coplanar points)
+            rebuilds += 1
+            hull.close()
+            hull = ConvexHull(np.asarray(V.points), incremental=True)
+            final = {}
+            stale = False
+            continue
         hull.add_points(np.asarray(V.points[hull.points.shape[0]:]))
     hull.close()
     res = finish(lp, hull, final, V, status, t0, tol, options, warm=warm)
@@ -207,17 +243,19 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
 
 def _face_bounds(V: _Vertices, simplices: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Smallest basis bound of each face's support over the bases of its three vertices."""
-    pair_face, pair_basis = [], []
-    for f, simplex in enumerate(simplices):
-        for v in simplex:
-            for b in V.vbases[v]:
-                pair_face.append(f)
-                pair_basis.append(b)
+    nv = len(V.vbases)
+    width = max((len(b) for b in V.vbases), default=0)
     ub = np.full(len(simplices), np.inf)
-    if not pair_face:
+    if width == 0:
         return ub
-    pf = np.asarray(pair_face)
-    Y = V.dual_factors(np.asarray(pair_basis))
+    table = np.full((nv, width), -1, dtype=np.int64)
+    for v, ids in enumerate(V.vbases):
+        table[v, : len(ids)] = ids
+    cand = table[simplices].reshape(len(simplices), -1)  # (f, 3 * width)
+    pf, slot = np.nonzero(cand >= 0)
+    if len(pf) == 0:
+        return ub
+    Y = V.dual_factors(cand[pf, slot])
     vals = V.ev.upper_bounds(Y, normals[pf])
     np.minimum.at(ub, pf, vals)
     return ub
@@ -236,7 +274,7 @@ def finish(lp, hull, final, V, status, t0, tol, options=None, warm=False) -> WFS
     flip = np.einsum("ij,ij->i", np.cross(p1 - p0, p2 - p0), normals) < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
     offsets = -hull.equations[:, 3].copy()
-    support = np.array([final.get(tuple(sorted(s)), np.nan) for s in hull.simplices])
+    support = np.array([final.get(k, np.nan) for k in map(tuple, np.sort(hull.simplices, axis=1).tolist())])
     gaps = support - offsets
     if np.all(np.isfinite(gaps)):
         tol_reached = float(max(0.0, np.max(gaps)))

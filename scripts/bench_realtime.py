@@ -1,0 +1,185 @@
+#!/usr/bin/env python3
+"""Real-time benchmark of the per-cycle WFS update (issue 6).  Prints a table, writes JSON.
+
+Replays the bundled recording (and the same motion at 4x speed) as fast as possible on one
+core through the warm-started engine, and measures side by side in the same run: the cold
+ICHM, pycapacity's ICHM on identical matrices, and the OSQP backend.
+
+    .venv/bin/python scripts/bench_realtime.py [--model myoarm|PATH.osim|both] [--json out/bench.json]
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import resource  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from wfs_ros.core import WFSOptions, build_lp, compute_wfs  # noqa: E402
+from wfs_ros.core.engine import CapacityEngine  # noqa: E402
+from wfs_ros.models import load_model  # noqa: E402
+from wfs_ros.playback import bundled_recording  # noqa: E402
+from wfs_ros.playback.bag import read_joint_states  # noqa: E402
+
+TARGETS = {"warm_p50_ms": 2.0, "warm_p99_ms": 10.0, "cold_ms": 30.0, "matrices_ms": 1.0, "speedup_vs_pycapacity": 100.0}
+
+
+def pct(a, p):
+    return float(np.percentile(a, p)) if len(a) else float("nan")
+
+
+def replay(model, Q, opts):
+    eng = CapacityEngine(model, opts)
+    rows = []
+    for q in Q:
+        c = eng.compute(q)
+        rows.append((c.timings["matrices"], c.timings["constraints"], c.timings["ichm"], c.timings["total"],
+                     c.result.lp_count, c.result.warm, c.result.status))
+    return rows
+
+
+def summarize(rows):
+    a = np.array([r[:5] for r in rows], float)
+    warm = np.array([r[5] for r in rows], bool)
+    w = a[warm] if warm.any() else a
+    ms = 1e3
+    return {
+        "cycles": len(rows), "warm_cycles": int(warm.sum()),
+        "statuses": {s: sum(r[6] == s for r in rows) for s in {r[6] for r in rows}},
+        "total_p50_ms": pct(w[:, 3], 50) * ms, "total_p99_ms": pct(w[:, 3], 99) * ms, "total_max_ms": float(w[:, 3].max() * ms),
+        "matrices_p50_ms": pct(a[:, 0], 50) * ms, "matrices_p99_ms": pct(a[:, 0], 99) * ms,
+        "constraints_p50_ms": pct(a[:, 1], 50) * ms,
+        "ichm_p50_ms": pct(w[:, 2], 50) * ms, "ichm_p99_ms": pct(w[:, 2], 99) * ms,
+        "lp_p50": pct(w[:, 4], 50), "lp_p99": pct(w[:, 4], 99),
+    }
+
+
+def cold_times(model, Q, opts, n):
+    idx = np.linspace(0, len(Q) - 1, n).astype(int)
+    out = []
+    for i in idx:
+        st = model.state(Q[i])
+        t = time.perf_counter()
+        r = compute_wfs(st, opts)
+        out.append((time.perf_counter() - t, r.lp_count, len(r.faces)))
+    return np.array(out)
+
+
+def pycapacity_times(model, Q, opts, n):
+    try:
+        from pycapacity.algorithms import iterative_convex_hull_method
+    except ImportError:
+        return None
+    idx = np.linspace(0, len(Q) - 1, n).astype(int)
+    out = []
+    for i in idx:
+        st = model.state(Q[i])
+        lp = build_lp(st, opts)
+        kw = dict(G_in=lp.G, h_in=lp.h) if lp.G.size else {}
+        t = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            iterative_convex_hull_method(st.J.T, -st.L.T, st.t_min, st.t_max, opts.tol, max_iter=20000, **kw)
+        out.append(time.perf_counter() - t)
+    return np.array(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="myoarm", help="myoarm, PATH.osim or both")
+    ap.add_argument("--cycles", type=int, default=0, help="limit the number of samples (0 = all)")
+    ap.add_argument("--constraints", default="disloc+comp")
+    ap.add_argument("--tol", type=float, default=1.0)
+    ap.add_argument("--cold-samples", type=int, default=10)
+    ap.add_argument("--pycapacity-samples", type=int, default=5)
+    ap.add_argument("--osqp-samples", type=int, default=2)
+    ap.add_argument("--json", default="out/bench_realtime.json")
+    args = ap.parse_args(argv)
+    try:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # single core
+    except (AttributeError, OSError):
+        pass
+    recs = read_joint_states(bundled_recording())
+    Q = np.array([r.positions for r in recs])
+    if args.cycles:
+        Q = Q[: args.cycles]
+    specs = ["myoarm"]
+    if args.model == "both":
+        osim = os.environ.get("WFS_OSIM", str(Path(__file__).resolve().parents[2] / "shared/models/MOBL_ARMS_fixed_41.osim"))
+        specs = ["myoarm"] + ([osim] if Path(osim).is_file() else [])
+        if len(specs) == 1:
+            print(f"(OpenSim model not found at {osim}: benchmarking myoarm only)")
+    elif args.model != "myoarm":
+        specs = [args.model]
+    opts = WFSOptions(constraints=args.constraints, tol=args.tol)
+    report = {"constraints": args.constraints, "tol_N": args.tol, "targets": TARGETS, "models": {}}
+    for spec in specs:
+        model = load_model(spec)
+        name = getattr(model, "name", spec)
+        entry = {}
+        for speed in (1, 4):
+            Qs = Q[::speed]
+            if "osim" in spec:
+                Qs = Qs[:100]  # the OpenSim backend's matrices take ~0.1 s each
+            entry[f"speed_{speed}x"] = summarize(replay(model, Qs, opts))
+        cold = cold_times(model, Q, opts, args.cold_samples)
+        entry["cold_p50_ms"] = float(np.median(cold[:, 0]) * 1e3)
+        entry["cold_max_ms"] = float(cold[:, 0].max() * 1e3)
+        entry["cold_lp_p50"] = float(np.median(cold[:, 1]))
+        entry["cold_faces_p50"] = float(np.median(cold[:, 2]))
+        pc = pycapacity_times(model, Q, opts, args.pycapacity_samples)
+        if pc is not None:
+            entry["pycapacity_p50_ms"] = float(np.median(pc) * 1e3)
+            entry["speedup_warm_vs_pycapacity"] = entry["pycapacity_p50_ms"] / entry["speed_1x"]["total_p50_ms"]
+            entry["speedup_cold_vs_pycapacity"] = entry["pycapacity_p50_ms"] / entry["cold_p50_ms"]
+        osq = cold_times(model, Q, opts.with_(lp="osqp"), args.osqp_samples)
+        entry["osqp_cold_p50_ms"] = float(np.median(osq[:, 0]) * 1e3)
+        entry["osqp_cold_lp_p50"] = float(np.median(osq[:, 1]))
+        report["models"][name] = entry
+    report["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+    print(f"constraints {args.constraints}, tol {args.tol} N, one core")
+    hdr = f"{'model':10s} {'speed':>5s} {'warm p50':>9s} {'p99':>8s} {'max':>8s} {'ichm p50':>9s} {'matr p50':>9s} {'LPs p50':>8s} {'cycles':>7s}"
+    print(hdr)
+    for name, e in report["models"].items():
+        for sp in ("speed_1x", "speed_4x"):
+            s = e[sp]
+            print(f"{name:10s} {sp[6:]:>5s} {s['total_p50_ms']:8.2f}ms {s['total_p99_ms']:6.2f}ms {s['total_max_ms']:6.2f}ms "
+                  f"{s['ichm_p50_ms']:7.2f}ms {s['matrices_p50_ms']:7.3f}ms {s['lp_p50']:8.0f} {s['cycles']:7d}")
+    for name, e in report["models"].items():
+        print(f"{name}: cold p50 {e['cold_p50_ms']:.1f} ms ({e['cold_lp_p50']:.0f} LPs, {e['cold_faces_p50']:.0f} faces), "
+              f"OSQP cold p50 {e['osqp_cold_p50_ms']:.0f} ms ({e['osqp_cold_lp_p50']:.0f} LPs)")
+        if "pycapacity_p50_ms" in e:
+            print(f"{name}: pycapacity p50 {e['pycapacity_p50_ms']:.0f} ms -> warm is {e['speedup_warm_vs_pycapacity']:.0f}x faster, "
+                  f"cold {e['speedup_cold_vs_pycapacity']:.1f}x")
+        s = e["speed_1x"]
+        checks = [("warm p50 <= 2 ms", s["total_p50_ms"], TARGETS["warm_p50_ms"]),
+                  ("warm p99 <= 10 ms", s["total_p99_ms"], TARGETS["warm_p99_ms"]),
+                  ("cold <= 30 ms", e["cold_p50_ms"], TARGETS["cold_ms"]),
+                  ("matrices <= 1 ms", s["matrices_p50_ms"], TARGETS["matrices_ms"])]
+        for label, val, target in checks:
+            print(f"  target {label:18s}: {val:8.2f} ({'met' if val <= target else f'missed by {val / target:.1f}x'})")
+        if "speedup_warm_vs_pycapacity" in e:
+            sp = e["speedup_warm_vs_pycapacity"]
+            print(f"  target >= 100x pycapacity: {sp:.0f}x ({'met' if sp >= 100 else 'missed'})")
+    print(f"peak RSS {report['peak_rss_MB']:.0f} MB")
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
