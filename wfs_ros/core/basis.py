@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 BASIC = 1
 UPPER = 2
@@ -94,7 +95,8 @@ class BasisEvaluator:
                 continue
             rows = np.argsort(~tight, axis=1, kind="stable")[:, :size]  # (g, size)
             Asub = A[rows[:, :, None], cols[:, None, :]]  # (g, size, size)
-            rhs = row_val[rows] - np.einsum("gij,gj->gi", A[rows], tN[ks])
+            act = tN[ks] @ A.T  # (g, r): row activities of the non-basic part
+            rhs = row_val[rows] - np.take_along_axis(act, rows, axis=1)
             try:
                 xb = np.linalg.solve(Asub, rhs[..., None])[..., 0]
                 W = np.linalg.solve(np.transpose(Asub, (0, 2, 1)), lp.A_F.T[cols])  # (g, size, 3)
@@ -117,12 +119,55 @@ class BasisEvaluator:
             feas &= np.max(t @ lp.G.T - lp.h, axis=1) <= 1e-9 * self.scale
         return feas, t, Y
 
-    def upper_bounds(self, Y: np.ndarray, N: np.ndarray) -> np.ndarray:
-        """Rigorous upper bounds of ``max n_p . F`` for pairs (dual factors ``Y[p]``, normal ``N[p]``)."""
+    def dual_table(self, Y: np.ndarray) -> np.ndarray:
+        """Per basis, the linear maps n -> (duals y, reduced costs) stacked: (K, r + m, 3).
+
+        Reduced costs of the tensions before clipping are ``(A_F^T - A_all^T Y) n``."""
+        R = self.lp.A_F.T[None, :, :] - np.matmul(self.A_all.T[None, :, :], Y)
+        return np.concatenate([Y, R], axis=1)
+
+    def upper_bounds(self, D: np.ndarray, N: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
+        """Rigorous upper bounds of ``max n_p . F`` for pairs (dual table ``D[ids[p]]``, normal ``N[p]``)."""
         lp = self.lp
-        y = np.einsum("prj,pj->pr", Y, N)
-        y[:, self.k_eq:] = np.maximum(y[:, self.k_eq:], 0.0)
-        rbar = N @ lp.A_F - y @ self.A_all  # (P, m)
-        box = np.maximum(rbar * lp.lb, rbar * lp.ub).sum(axis=1)
-        rows = y[:, : self.k_eq] @ lp.b_eq + (y[:, self.k_eq:] @ lp.h if lp.G.size else 0.0)
-        return N @ lp.b_F + box + rows
+        if ids is None:
+            ids = np.arange(len(D))
+        G = lp.G if lp.G.size else np.zeros((0, lp.m))
+        return _bounds_kernel(np.ascontiguousarray(D), np.ascontiguousarray(ids, dtype=np.int64),
+                              np.ascontiguousarray(N, dtype=float), lp.lb, lp.ub, lp.b_eq,
+                              np.ascontiguousarray(lp.h, dtype=float), np.ascontiguousarray(G),
+                              np.ascontiguousarray(lp.b_F, dtype=float), self.k_eq)
+
+
+@njit(cache=True, nogil=True)
+def _bounds_kernel(D, ids, N, lb, ub, beq, h, G, bF, ke):  # pragma: no cover - compiled
+    P = ids.shape[0]
+    m = lb.shape[0]
+    r = D.shape[1] - m
+    nin = r - ke
+    out = np.empty(P)
+    y = np.empty(r)
+    rb = np.empty(m)
+    for p in range(P):
+        k = ids[p]
+        n0, n1, n2 = N[p, 0], N[p, 1], N[p, 2]
+        for i in range(r):
+            y[i] = D[k, i, 0] * n0 + D[k, i, 1] * n1 + D[k, i, 2] * n2
+        for j in range(m):
+            rb[j] = D[k, r + j, 0] * n0 + D[k, r + j, 1] * n1 + D[k, r + j, 2] * n2
+        for i in range(nin):  # inequality duals must be >= 0: clip and correct the reduced costs
+            v = y[ke + i]
+            if v < 0.0:
+                for j in range(m):
+                    rb[j] += v * G[i, j]
+                y[ke + i] = 0.0
+        tot = bF[0] * n0 + bF[1] * n1 + bF[2] * n2
+        for j in range(m):
+            a = rb[j] * lb[j]
+            b = rb[j] * ub[j]
+            tot += a if a > b else b
+        for i in range(ke):
+            tot += y[i] * beq[i]
+        for i in range(nin):
+            tot += y[ke + i] * h[i]
+        out[p] = tot
+    return out

@@ -50,14 +50,32 @@ class _Vertices:
         self.infeasible = False
         self.scale = 1.0
         self._P = np.empty((256, 3))
+        self._D = None
+        self._have = None
 
     def dual_factors(self, ids: np.ndarray) -> np.ndarray:
-        missing = [i for i in set(ids.tolist()) if self.Y[i] is None]
+        """The table of dual maps (:meth:`BasisEvaluator.dual_table`), complete for ``ids``."""
+        nb = len(self.bases)
+        if self._D is None or len(self._D) < nb:
+            cap = max(2 * nb, 256)
+            D = np.zeros((cap, self.ev.r + self.lp.m, 3))
+            have = np.zeros(cap, bool)
+            if self._D is not None:
+                D[: len(self._D)] = self._D
+                have[: len(self._have)] = self._have
+            self._D, self._have = D, have
+        pending = [i for i in range(nb) if not self._have[i] and self.Y[i] is not None]
+        missing = [i for i in range(nb) if not self._have[i] and self.Y[i] is None]
         if missing:
             _, _, Ym = self.ev.evaluate([self.bases[i] for i in missing])
             for i, y in zip(missing, Ym):
                 self.Y[i] = y
-        return np.stack([self.Y[i] for i in ids])
+            pending += missing
+        if pending:
+            pending = np.asarray(pending)
+            self._D[pending] = self.ev.dual_table(np.stack([self.Y[i] for i in pending]))
+            self._have[pending] = True
+        return self._D
 
     def query(self, c):
         """LP along c: returns (support, F, t, basis) or None on failure."""
@@ -255,8 +273,8 @@ def _face_bounds(V: _Vertices, simplices: np.ndarray, normals: np.ndarray) -> np
     pf, slot = np.nonzero(cand >= 0)
     if len(pf) == 0:
         return ub
-    Y = V.dual_factors(cand[pf, slot])
-    vals = V.ev.upper_bounds(Y, normals[pf])
+    ids = cand[pf, slot]
+    vals = V.ev.upper_bounds(V.dual_factors(ids), normals[pf], ids)
     np.minimum.at(ub, pf, vals)
     return ub
 
