@@ -14,8 +14,34 @@ except ImportError as exc:  # pragma: no cover - dependency is pinned
 _INF = highspy.kHighsInf
 
 
+_banner_done = False
+
+
+def _quiet_construct() -> "highspy.Highs":
+    """HiGHS prints a banner on the process' stdout (C level) when the first instance is made;
+    that would corrupt machine-readable output (``wfs ... --json``), so the first construction
+    runs with file descriptor 1 pointed at /dev/null."""
+    global _banner_done
+    if _banner_done:
+        return highspy.Highs()
+    import os
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            h = highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    _banner_done = True
+    return h
+
+
 def _new_highs() -> "highspy.Highs":
-    h = highspy.Highs()
+    h = _quiet_construct()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("solver", "simplex")
     h.setOptionValue("presolve", "off")  # keeps the basis meaningful between solves
