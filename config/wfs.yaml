@@ -1,0 +1,55 @@
+# Parameters of wfs_node (wfs_ros/node.py).  Load with
+#   wfs_node --ros-args --params-file config/wfs.yaml
+# Units: SI (N, m, s, rad).  Write floating-point values with a decimal point (1500.0, not
+# 1500): ROS 2 parameters are typed and the node refuses an integer where a double is declared.
+# Parameters marked [startup] are read-only once the node runs; the others can be changed with
+# `ros2 param set /wfs_node NAME VALUE` and are validated (an invalid value is refused with the
+# reason).  `ros2 param describe /wfs_node NAME` shows each description and range.
+/**:
+  ros__parameters:
+    # ---- model [startup] -------------------------------------------------------------------
+    model: myoarm              # 'myoarm' (embedded MuJoCo MyoArm) or a path to an OpenSim .osim file
+    forces: constant           # muscle force model: constant | hill
+    hand_body: ""              # '' = the model's default hand body
+    # hand_point: [0.0, 0.0, 0.0]   # m, in hand_body (or the model's hand reference body);
+    #                                # unset = the model's default hand point (MCP3 centre)
+
+    # ---- capacity (paper's ICHM with GH constraints) -----------------------------------------
+    constraints: disloc+comp   # none | disloc | disloc+comp
+    ratio_cc: 0.5              # non-dislocation ellipse, cranio-caudal shear / compression
+    ratio_ap: 0.3              # non-dislocation ellipse, antero-posterior shear / compression
+    sides: 16                  # polygon sides approximating the ellipse (3..360)
+    polygon: inscribed         # inscribed | circumscribed
+    f_max: 1500.0              # N, maximum GH compression (disloc+comp)
+    tol: 1.0                   # N, ICHM tolerance
+    max_lps: 20000             # LP budget per cycle
+    lp: highs                  # highs | osqp | scipy
+    gravity: false             # include segment weights (the paper neglects them)
+    warm_start: true           # seed each cycle with the previous one
+    # capacity directions in the model world frame (x anterior, y left, z up), 3 numbers each
+    output_directions: [1.0, 0.0, 0.0,   0.0, 0.0, 1.0,   0.0, 1.0, 0.0]   # front, up, left
+
+    # ---- input ---------------------------------------------------------------------------
+    input_topic: /human/joint_states   # [startup] sensor_msgs/JointState, radians
+    qos_depth: 100                     # [startup] subscription depth: covers 1 s of 100 Hz input while a
+                                       #   cycle holds the Python GIL (the node still processes the newest only)
+    # joint_map: ["r_shoulder_elevation=shoulder_elv"]  # [startup] extra 'source=coordinate' entries;
+    #   the defaults map each model coordinate name and its '_r' variant to itself
+    out_of_range: clamp                # clamp | reject, always reported in the status
+    future_stamp_tolerance: 1.0        # s; stamps further ahead of the node clock are processed, reported
+
+    # ---- outputs --------------------------------------------------------------------------
+    frame_id: wfs_model_world          # frame of every output (thorax-fixed model world frame)
+    marker_scale: 0.001                # m per N of the RViz marker / rerun mesh (1 mm per N)
+    output_topic: ~/wfs                # [startup] wfs_msgs/WrenchFeasibleSet
+    marker_topic: ~/polytope_marker    # [startup] visualization_msgs/Marker
+    jrf_topic: ~/gh_jrf                # [startup] geometry_msgs/Vector3Stamped
+    diagnostics_topic: /diagnostics    # [startup] diagnostic_msgs/DiagnosticArray
+    service_name: ~/max_force          # [startup] wfs_msgs/srv/MaxForce
+    diagnostics_period: 1.0            # [startup] s
+
+    # ---- rerun [startup] -------------------------------------------------------------------
+    # off | file:PATH.rrd | spawn (local viewer) | serve (gRPC server; rerun binds it to ALL
+    # network interfaces, 0.0.0.0 - opt-in, only on a trusted network)
+    rerun: "off"
+    rerun_unconstrained: false         # also log the polytope without GH constraints (2x cost)

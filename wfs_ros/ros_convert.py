@@ -1,0 +1,196 @@
+"""Conversions between the capacity core's results and ROS messages.
+
+* :func:`status_code` - a core / input status string -> ``WrenchFeasibleSet.STATUS_*`` value;
+* :func:`wfs_message` - a computed :class:`~wfs_ros.core.engine.Cycle` -> ``WrenchFeasibleSet``;
+* :func:`status_only_message` - an answer without geometry (superseded, rejected, failure ...);
+* :func:`polytope_marker` / :func:`delete_marker` - ``visualization_msgs/Marker`` TRIANGLE_LIST;
+* :func:`jrf_vertex_index` / :func:`jrf_vector` - the GH JRF published as ``Vector3Stamped``.
+
+Only statuses ``ok``, ``iteration_cap`` (and ``clamped``, which is one of those computed at a
+clamped posture) carry geometry.  Every other answer has empty vertex/face/JRF arrays and NaN
+capacities, so nothing downstream can mistake it for a polytope.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Vector3, Vector3Stamped
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker
+from wfs_msgs.msg import WrenchFeasibleSet
+
+from .core import result as core_status
+from .models.base import NAMED_DIRECTIONS
+
+W = WrenchFeasibleSet
+
+#: status string (core statuses of wfs_ros.core.result and the node's own) -> message constant
+STATUS_CODES: dict[str, int] = {
+    core_status.OK: W.STATUS_OK,
+    core_status.ITERATION_CAP: W.STATUS_ITERATION_CAP,
+    core_status.GH_INFEASIBLE: W.STATUS_GH_INFEASIBLE,
+    core_status.INFEASIBLE: W.STATUS_INFEASIBLE,
+    core_status.SOLVER_FAILURE: W.STATUS_SOLVER_FAILURE,
+    core_status.DEGENERATE: W.STATUS_DEGENERATE,
+    "clamped": W.STATUS_INPUT_CLAMPED,
+    "rejected": W.STATUS_INPUT_REJECTED,
+    "superseded": W.STATUS_SUPERSEDED,
+    "stamp_dropped": W.STATUS_STAMP_DROPPED,
+    "internal_error": W.STATUS_INTERNAL_ERROR,
+}
+#: message constant -> short status name (for logs, diagnostics and the demo summary)
+STATUS_NAMES: dict[int, str] = {
+    W.STATUS_OK: "ok",
+    W.STATUS_ITERATION_CAP: "iteration_cap",
+    W.STATUS_GH_INFEASIBLE: "gh_infeasible",
+    W.STATUS_SOLVER_FAILURE: "solver_failure",
+    W.STATUS_INPUT_REJECTED: "rejected",
+    W.STATUS_INPUT_CLAMPED: "clamped",
+    W.STATUS_INFEASIBLE: "infeasible",
+    W.STATUS_DEGENERATE: "degenerate",
+    W.STATUS_SUPERSEDED: "superseded",
+    W.STATUS_STAMP_DROPPED: "stamp_dropped",
+    W.STATUS_INTERNAL_ERROR: "internal_error",
+}
+#: codes whose answers carry a polytope
+GEOMETRY_CODES = frozenset({W.STATUS_OK, W.STATUS_ITERATION_CAP, W.STATUS_INPUT_CLAMPED})
+
+
+def status_code(status: str) -> int:
+    """Message constant of a status string; unknown strings map to STATUS_INTERNAL_ERROR."""
+    return STATUS_CODES.get(status, W.STATUS_INTERNAL_ERROR)
+
+
+def time_msg(stamp_ns: int) -> Time:
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return Time(sec=int(sec), nanosec=int(nsec))
+
+
+def _vec3(a) -> Vector3:
+    return Vector3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+
+def _point(a) -> Point:
+    return Point(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+
+def _base(stamp_ns: int, frame_id: str, model: str, coordinate_names: Sequence[str], options,
+          directions: np.ndarray) -> WrenchFeasibleSet:
+    m = WrenchFeasibleSet()
+    m.header.stamp = time_msg(stamp_ns)
+    m.header.frame_id = frame_id
+    m.model = str(model)
+    m.coordinate_names = list(coordinate_names)
+    if options is not None:
+        m.constraints = str(options.constraints)
+        m.f_max = float(options.f_max)
+        m.tolerance = float(options.tol)
+    m.tolerance_reached = math.nan
+    m.directions = [_vec3(u) for u in np.asarray(directions, float).reshape(-1, 3)]
+    m.named_directions = list(NAMED_DIRECTIONS)
+    return m
+
+
+def status_only_message(stamp_ns: int, status: str, text: str, *, frame_id: str, model: str = "",
+                        coordinate_names: Sequence[str] = (), options=None, directions=np.zeros((0, 3)),
+                        q=None) -> WrenchFeasibleSet:
+    """An answer that carries no polytope: empty geometry, NaN capacities."""
+    m = _base(stamp_ns, frame_id, model, coordinate_names, options, directions)
+    m.status = status_code(status)
+    m.status_text = str(text)
+    if q is not None:
+        m.coordinates = [float(v) for v in q]
+    m.capacities = [math.nan] * len(m.directions)
+    m.named_capacities = [math.nan] * len(m.named_directions)
+    m.hand_position = Point(x=math.nan, y=math.nan, z=math.nan)
+    m.compute_time = math.nan
+    return m
+
+
+def wfs_message(cycle, stamp_ns: int, *, frame_id: str, model: str, options, directions,
+                clamped: bool = False, note: str = "") -> WrenchFeasibleSet:
+    """The answer for a computed cycle.  A failed result (empty set, solver failure, ...)
+    becomes a status-only answer with the core's status."""
+    res = cycle.result
+    text = res.status + (f": {res.detail}" if res.detail else "")
+    if note:
+        text = f"{note}; {text}"
+    if not res.ok:
+        m = status_only_message(stamp_ns, res.status, text, frame_id=frame_id, model=model,
+                                coordinate_names=cycle.state.coordinates, options=options,
+                                directions=directions, q=cycle.q)
+        m.lp_count = int(res.lp_count)
+        m.compute_time = float(cycle.timings.get("total", res.time_s))
+        m.warm_start = bool(res.warm)
+        m.hand_position = _point(cycle.state.hand)
+        return m
+    m = _base(stamp_ns, frame_id, model, cycle.state.coordinates, options, directions)
+    m.status = W.STATUS_INPUT_CLAMPED if clamped else status_code(res.status)
+    m.status_text = text
+    m.coordinates = [float(v) for v in cycle.q]
+    m.tolerance_reached = float(res.tol_reached)
+    m.lp_count = int(res.lp_count)
+    m.compute_time = float(cycle.timings.get("total", res.time_s))
+    m.warm_start = bool(res.warm)
+    m.hand_position = _point(cycle.state.hand)
+    m.vertices = [_point(v) for v in res.vertices]
+    m.triangles = np.asarray(res.faces, dtype=np.uint32).reshape(-1).tolist()
+    m.face_normals = [_vec3(n) for n in res.normals]
+    m.face_offsets = [float(d) for d in res.offsets]
+    m.jrf_gf = [_vec3(j) for j in res.jrf_gf]
+    m.shear_compression_ratio = [float(r) for r in res.shear_ratio]
+    m.capacities = [float(c) for c in cycle.capacities]
+    m.named_capacities = [float(cycle.named[k]) for k in m.named_directions]
+    return m
+
+
+def polytope_marker(cycle, stamp_ns: int, *, frame_id: str, scale_m_per_n: float = 0.001,
+                    ns: str = "wfs", marker_id: int = 0, rgba=(0.1, 0.55, 0.95, 0.45)) -> Marker:
+    """TRIANGLE_LIST of the polytope, vertices at ``hand + scale * F`` (m), model world frame."""
+    res = cycle.result
+    mk = Marker()
+    mk.header.stamp = time_msg(stamp_ns)
+    mk.header.frame_id = frame_id
+    mk.ns, mk.id = ns, int(marker_id)
+    mk.type = Marker.TRIANGLE_LIST
+    mk.action = Marker.ADD
+    mk.pose.orientation.w = 1.0
+    mk.scale.x = mk.scale.y = mk.scale.z = 1.0
+    mk.color = ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
+    pts = np.asarray(cycle.state.hand, float) + scale_m_per_n * np.asarray(res.vertices, float)
+    tri = pts[np.asarray(res.faces, dtype=np.int64).reshape(-1)] if len(res.faces) else np.zeros((0, 3))
+    mk.points = [_point(p) for p in tri]
+    return mk
+
+
+def delete_marker(stamp_ns: int, *, frame_id: str, ns: str = "wfs", marker_id: int = 0) -> Marker:
+    """Removes the polytope from RViz (published with answers that carry no polytope)."""
+    mk = Marker()
+    mk.header.stamp = time_msg(stamp_ns)
+    mk.header.frame_id = frame_id
+    mk.ns, mk.id = ns, int(marker_id)
+    mk.action = Marker.DELETE
+    mk.pose.orientation.w = 1.0
+    return mk
+
+
+def jrf_vertex_index(result, direction) -> int:
+    """Index of the vertex maximising ``direction . F`` (-1 when there are no vertices)."""
+    if result.empty:
+        return -1
+    return int(np.argmax(np.asarray(result.vertices) @ np.asarray(direction, float)))
+
+
+def jrf_vector(cycle, stamp_ns: int, direction, *, frame_id: str) -> Vector3Stamped | None:
+    """GH JRF F_H/S (N, model world frame) of the vertex maximising ``direction``; None if none."""
+    i = jrf_vertex_index(cycle.result, direction)
+    if i < 0 or len(cycle.result.jrf_world) <= i:
+        return None
+    v = Vector3Stamped()
+    v.header.stamp = time_msg(stamp_ns)
+    v.header.frame_id = frame_id
+    v.vector = _vec3(cycle.result.jrf_world[i])
+    return v
