@@ -49,8 +49,9 @@ def main(argv=None):
     if not a.no_opensim:
         osim = Path(os.environ.get("WFS_OSIM", REPO.parent / "shared" / "models" / "MOBL_ARMS_fixed_41.osim"))
         try:
-            import opensim  # noqa: F401
-            from wfs_ros.models import opensim_model  # noqa: F401
+            from wfs_ros.models import opensim_model
+
+            opensim_model._import_opensim()
         except ImportError as exc:
             print(f"(skipping OpenSim backend: {exc})")
         else:

@@ -13,6 +13,16 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 OSIM_NAME = "MOBL_ARMS_fixed_41.osim"
 
+# `import opensim` replaces LD_LIBRARY_PATH by PATH (its __init__ on Linux), which breaks every ROS
+# child process started later in the session.  Import it once here through the backend's wrapper,
+# which restores the environment; later `import opensim` / importorskip are then cache hits.
+try:
+    from wfs_ros.models.opensim_model import _import_opensim
+
+    _import_opensim()
+except ImportError:
+    pass
+
 
 def find_osim() -> Path:
     """The reference model: env ``WFS_OSIM``, else ``<repo>/../shared/models/MOBL_ARMS_fixed_41.osim``."""

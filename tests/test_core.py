@@ -235,3 +235,21 @@ def test_infeasible_gh_gives_explicit_empty_result(states):
     assert res.status == "gh_infeasible"
     assert res.empty and len(res.faces) == 0
     assert np.isnan(res.capacity([1, 0, 0]))
+
+
+def test_gravity_bias_option(states):
+    """J^T F = -L^T t - tau_b (paper eq. bias_torque) and the arm's weight loads the GH joint."""
+    st = states["posture2"]
+    assert st.weight_distal[2] < -20.0 and np.allclose(st.weight_distal[:2], 0.0, atol=1e-6)
+    res = compute_wfs(st, WFSOptions(constraints="disloc+comp", gravity=True, tol=2.0))
+    assert res.status == "ok", res.detail
+    T, F = res.tensions, res.vertices
+    lhs = F @ st.J
+    rhs = -(st.L.T @ T.T).T - st.tau_bias
+    assert np.allclose(lhs, rhs, atol=1e-6 * np.max(np.abs(rhs)))
+    JTpinv = np.linalg.pinv(st.J.T)
+    jrf = (st.C_JRF @ T.T).T - F + st.weight_distal  # F_EXT = -F
+    assert np.allclose(jrf, res.jrf_world, atol=1e-6 * np.max(st.t_max))
+    # holding the arm up costs capacity: the set moves down (upward capacity shrinks)
+    free = compute_wfs(st, WFSOptions(constraints="disloc+comp", tol=2.0))
+    assert res.support_value([0, 0, 1]) < free.support_value([0, 0, 1])

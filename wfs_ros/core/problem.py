@@ -6,8 +6,10 @@ With ``J^{T+}`` the pseudo-inverse of ``J^T`` and ``V_2`` an orthonormal basis o
 * equilibrium         ``V_2^T (L^T t + tau_b) = 0``  (so ``J^T F = -L^T t - tau_b`` exactly)
 * GH reaction (world) ``F_H/S(t)  = M t + m0``,      ``M = C_JRF - A_F``, ``m0 = w - b_F``
 
-``tau_b`` (gravity torque) and ``w`` (weight of the humerus-and-distal chain, which also loads
-the GH joint) are zero unless ``gravity=True``: the paper neglects segment weights.
+``tau_b`` (gravity torque, ``ArmState.tau_bias``) and ``w`` (weight of the humerus-and-distal
+chain, ``ArmState.weight_distal``, which also loads the GH joint: the chain's statics give
+``F_H/S = sum F_M/H + F_EXT + w``) are zero unless ``gravity=True``: the paper neglects segment
+weights.
 """
 from __future__ import annotations
 
@@ -128,7 +130,7 @@ def build_lp(state, options: WFSOptions, previous_V2: np.ndarray | None = None) 
     m = L.shape[0]
     V2, JTpinv, r = null_space_basis(J, previous=previous_V2)
     tau_b = np.asarray(state.tau_bias, float) if options.gravity else np.zeros(n)
-    w = np.asarray(getattr(state, "gravity_jrf", np.zeros(3)), float) if options.gravity else np.zeros(3)
+    w = np.asarray(state.weight_distal, float) if options.gravity else np.zeros(3)
     A_F = -JTpinv @ L.T
     b_F = -JTpinv @ tau_b
     A_eq = V2.T @ L.T

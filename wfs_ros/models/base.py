@@ -75,6 +75,9 @@ class ArmState:
     muscles: tuple[str, ...] = ()
     skeleton: Mapping[str, np.ndarray] = field(default_factory=dict)  # named points, m
     model_name: str = ""
+    #: (3,) N: gravity force on the humerus-and-distal chain; it loads the GH joint
+    #: (F_H/S = C_JRF t + F_EXT + weight_distal) when the gravity-aware WFS is on.
+    weight_distal: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def n_muscles(self) -> int:

@@ -211,6 +211,7 @@ class MyoArmModel(ArmModel):
         self.mj_data_slide = mujoco.MjData(m2)
         if m.nu < N_MUSCLES:
             raise ModelError(f"MyoArm has {m.nu} actuators, expected >= {N_MUSCLES}")
+        self._weight_body = SLIDE_BODY  # the humerus-and-distal chain hangs below this body
         for a in range(N_MUSCLES):
             if (
                 int(m.actuator_gaintype[a]) != int(mujoco.mjtGain.mjGAIN_MUSCLE)
@@ -377,7 +378,22 @@ class MyoArmModel(ArmModel):
             muscles=self.muscles,
             skeleton=skel,
             model_name=self.name,
+            weight_distal=self._weight_distal(),
         )
+
+    def _weight_distal(self) -> np.ndarray:
+        """Gravity force (N, model world) on the bodies below the GH joint (constant)."""
+        w = getattr(self, "_weight_cache", None)
+        if w is None:
+            m = self.mj_model
+            root = m.body(self._weight_body).id
+            inside = np.zeros(m.nbody, bool)
+            for b in range(1, m.nbody):  # parents precede children in MuJoCo's body order
+                inside[b] = b == root or inside[m.body_parentid[b]]
+            mass = float(m.body_mass[inside].sum())
+            g = self.to_model_world(np.asarray(m.opt.gravity)) - self.to_model_world(np.zeros(3))
+            w = self._weight_cache = mass * g
+        return w
 
     def _hill_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Zero-velocity MuJoCo muscle forces at act = 1 and act = 0 (as positive tensions).

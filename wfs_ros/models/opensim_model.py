@@ -104,8 +104,26 @@ PHANTOM_MASS = 1e-3
 SKELETON_POINTS = ("thorax", "sc", "gh", "elbow", "wrist", "hand")
 
 
+def _import_opensim():
+    """``import opensim`` without its side effect on the process environment: on Linux its
+    ``__init__`` replaces ``LD_LIBRARY_PATH`` by ``PATH``, which breaks every child process
+    started afterwards that needs the venv's shared libraries (rclpy's, for one)."""
+    import os
+
+    saved = {k: os.environ.get(k) for k in ("LD_LIBRARY_PATH", "PATH", "DYLD_LIBRARY_PATH")}
+    try:
+        import opensim as osim
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return osim
+
+
 def _quiet_opensim():
-    import opensim as osim
+    osim = _import_opensim()
 
     # OpenSim logs every missing geometry mesh at "warn" level and writes ./opensim.log.
     try:
@@ -568,7 +586,13 @@ class OpenSimArmModel(ArmModel):
             muscles=self.muscles,
             skeleton=skeleton,
             model_name=self.name,
+            weight_distal=self._weight_distal(),
         )
+
+    def _weight_distal(self) -> np.ndarray:
+        """Gravity force (N, model world) on the bodies distal to the GH joint (constant)."""
+        mass = sum(self._bodies[b].getMass() for b in self._distal)
+        return R_WORLD_FROM_OSIM @ (mass * self._gravity)
 
     def _c_jrf_paths(self) -> np.ndarray:
         """C_JRF at the realized state from the current path points (see module docstring)."""
