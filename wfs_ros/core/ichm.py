@@ -26,6 +26,9 @@ from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITER
                      SOLVER_FAILURE, WFSResult)
 
 
+SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
+
+
 def initial_directions() -> np.ndarray:
     """The 6 axis and 8 diagonal directions (14 unit vectors)."""
     axes = np.vstack([np.eye(3), -np.eye(3)])
@@ -52,6 +55,7 @@ class _Vertices:
         self._P = np.empty((256, 3))
         self._D = None
         self._have = None
+        self.n_dropped = 0
 
     def dual_factors(self, ids: np.ndarray) -> np.ndarray:
         """The table of dual maps (:meth:`BasisEvaluator.dual_table`), complete for ``ids``."""
@@ -123,12 +127,22 @@ class _Vertices:
         self.vbases.append([] if bid is None else [bid])
         return True
 
-    def seed(self, seeds) -> None:
-        """Re-evaluates previous bases with the current matrices; re-solves those no longer feasible."""
+    def seed(self, seeds, tol: float) -> None:
+        """Re-evaluates previous bases with the current matrices; their primal points seed the hull.
+
+        A seed is kept only if it is still primal feasible and, by its own dual bound, within
+        ``tol`` of the true support along the direction that produced it: points that drifted
+        inside would only add small faces (the hull would grow from cycle to cycle)."""
         feas, T, Y = self.ev.evaluate(seeds)
         ok = np.flatnonzero(feas)
         if len(ok):
+            C = np.stack([seeds[k].c for k in ok])
             F = T[ok] @ self.lp.A_F.T + self.lp.b_F
+            D = self.ev.dual_table(Y[ok])
+            gap = self.ev.upper_bounds(D, C) - np.einsum("ij,ij->i", C, F)
+            near = gap <= SEED_GAP * tol
+            ok, F = ok[near], F[near]
+        if len(ok):
             self.scale = max(self.scale, float(np.max(np.abs(F))))
             _, first, inverse = np.unique(np.round(F / (1e-9 * self.scale)), axis=0,
                                           return_index=True, return_inverse=True)
@@ -152,11 +166,9 @@ class _Vertices:
                     self.bases.append(seeds[k])
                     self.Y.append(Y[k])
                     self.vbases[v].append(len(self.bases) - 1)
-        for b in (s for s, f in zip(seeds, feas) if not f):
-            r = self.query(b.c)
-            if r is None:
-                return
-            self.add(r[1], r[2], r[3])
+        # Bases no longer primal feasible are dropped, not re-solved: the faces over the gap they
+        # leave get their LPs in the main loop (measured: fewer LPs than re-solving each one).
+        self.n_dropped = int(len(seeds) - len(ok))
 
 
 def _empty(status, lp_count, t0, tol, detail="", warm=False) -> WFSResult:
@@ -174,7 +186,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
     warm = bool(seeds) and use_bases
     if warm:
-        V.seed(seeds)
+        V.seed(seeds, tol)
     pts = np.asarray(V.points)
     if not warm or len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) < 3:
         for c in initial_directions():
