@@ -26,6 +26,7 @@ from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITER
                      SOLVER_FAILURE, WFSResult)
 
 
+RING_BOUNDS = True  # faces their own vertices' bases cannot settle try their neighbours' bases
 SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
 
 
@@ -224,6 +225,12 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
         if use_bases:
             ub = _face_bounds(V, hull.simplices[todo], normals)
             settled = ub - offsets <= tol
+            if RING_BOUNDS and not settled.all():
+                # second chance: the bases of the faces' neighbouring vertices (1-ring)
+                rest = np.flatnonzero(~settled)
+                ub[rest] = np.minimum(ub[rest], _ring_bounds(V, hull.simplices, np.asarray(todo)[rest],
+                                                             normals[rest]))
+                settled = ub - offsets <= tol
             for i, u in zip(np.asarray(todo)[settled], ub[settled]):
                 final[keys[i]] = float(u)
             n_certified += int(settled.sum())
@@ -286,6 +293,32 @@ def _face_bounds(V: _Vertices, simplices: np.ndarray, normals: np.ndarray) -> np
     if len(pf) == 0:
         return ub
     ids = cand[pf, slot]
+    vals = V.ev.upper_bounds(V.dual_factors(ids), normals[pf], ids)
+    np.minimum.at(ub, pf, vals)
+    return ub
+
+
+def _ring_bounds(V: _Vertices, simplices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Like :func:`_face_bounds` over the bases of every vertex sharing a face with the face's
+    vertices."""
+    nv = len(V.vbases)
+    # vertex -> neighbouring vertices through the hull's triangles
+    nb = [set() for _ in range(nv)]
+    for a, b, c in simplices.tolist():
+        nb[a].update((b, c))
+        nb[b].update((a, c))
+        nb[c].update((a, b))
+    pf, ids = [], []
+    for f, face in zip(range(len(faces)), simplices[faces].tolist()):
+        verts = set(face).union(*(nb[v] for v in face))
+        for v in verts:
+            for bid in V.vbases[v]:
+                pf.append(f)
+                ids.append(bid)
+    ub = np.full(len(faces), np.inf)
+    if not pf:
+        return ub
+    pf, ids = np.asarray(pf), np.asarray(ids)
     vals = V.ev.upper_bounds(V.dual_factors(ids), normals[pf], ids)
     np.minimum.at(ub, pf, vals)
     return ub
