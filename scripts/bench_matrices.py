@@ -13,25 +13,35 @@ import sys
 import time
 from pathlib import Path
 
+import warnings
+
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from wfs_ros.models import FORCE_MODELS, load_model  # noqa: E402
+from wfs_ros.models import FORCE_MODELS, ModelError, load_model  # noqa: E402
 
 
 def bench(model, n, rng, warmup=50):
     lo, hi = model.ranges.T
     qs = rng.uniform(lo, hi, size=(n + warmup, lo.size))
-    times = np.empty(n)
-    for i, q in enumerate(qs):
-        t0 = time.perf_counter()
-        model.state(q)
-        dt = time.perf_counter() - t0
-        if i >= warmup:
-            times[i - warmup] = dt
-    return times * 1e3
+    times, failed = [], 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for i, q in enumerate(qs):
+            t0 = time.perf_counter()
+            try:
+                model.state(q)
+            except ModelError:  # e.g. OpenSim's muscle equilibrium not converging at extreme postures
+                failed += 1
+                continue
+            dt = time.perf_counter() - t0
+            if i >= warmup:
+                times.append(dt)
+    if failed:
+        print(f"  ({failed} of {len(qs)} postures raised ModelError and are not timed)")
+    return np.asarray(times) * 1e3
 
 
 def report(label, t):
