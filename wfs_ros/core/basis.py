@@ -62,55 +62,20 @@ class BasisEvaluator:
     def evaluate(self, bases: list[Basis]):
         """Returns ``(feasible (K,), t (K, m), Y (K, r, 3))`` for the bases.
 
-        Only the tight rows and basic tensions form the square system to solve (the basic row
-        activities follow), so bases are grouped by their number of basic tensions and each
-        group is solved as one batch."""
+        Only the tight rows and the basic tensions form the square system to solve (the basic
+        row activities follow); a compiled kernel solves each basis' small system (Gaussian
+        elimination with partial pivoting) for the primal point and the three dual columns."""
         K, r, m = len(bases), self.r, self.lp.m
-        t = np.zeros((K, m))
-        Y = np.zeros((K, r, 3))
-        feas = np.zeros(K, bool)
         if K == 0:
-            return feas, t, Y
-        lp, A = self.lp, self.A_all
-        upper = np.stack([b.upper for b in bases])
-        col_up = upper[:, :m]
-        is_basic = np.zeros((K, m + r), bool)
-        np.put_along_axis(is_basic, np.stack([b.basic for b in bases]), True, axis=1)
-        basic_cols = is_basic[:, :m]
-        nb = basic_cols.sum(axis=1)
-        # non-basic tensions at their bounds; tight rows at theirs (inequality rows at h)
-        tN = np.where(col_up, lp.ub, lp.lb)
-        tN[basic_cols] = 0.0
+            return np.zeros(0, bool), np.zeros((0, m)), np.zeros((0, r, 3))
+        lp = self.lp
+        basic = np.stack([b.basic for b in bases]).astype(np.int64)
+        upper = np.stack([b.upper[:m] for b in bases])
         row_val = np.concatenate([lp.b_eq, lp.h])
-        for size in np.unique(nb):
-            ks = np.flatnonzero(nb == size)
-            if size == 0:
-                t[ks] = tN[ks]
-                feas[ks] = True
-                continue
-            # indices of the basic tensions and of the tight rows, in increasing order
-            cols = np.argsort(~basic_cols[ks], axis=1, kind="stable")[:, :size]  # (g, size)
-            tight = ~is_basic[ks, m:]
-            if np.any(tight.sum(axis=1) != size):
-                continue
-            rows = np.argsort(~tight, axis=1, kind="stable")[:, :size]  # (g, size)
-            Asub = A[rows[:, :, None], cols[:, None, :]]  # (g, size, size)
-            act = tN[ks] @ A.T  # (g, r): row activities of the non-basic part
-            rhs = row_val[rows] - np.take_along_axis(act, rows, axis=1)
-            try:
-                xb = np.linalg.solve(Asub, rhs[..., None])[..., 0]
-                W = np.linalg.solve(np.transpose(Asub, (0, 2, 1)), lp.A_F.T[cols])  # (g, size, 3)
-            except np.linalg.LinAlgError:
-                continue  # a singular group is simply not used (rare; bases come from the solver)
-            tk = tN[ks].copy()
-            np.put_along_axis(tk, cols, xb, axis=1)
-            t[ks] = tk
-            feas[ks] = True
-            Yk = np.zeros((len(ks), r, 3))
-            np.put_along_axis(Yk, rows[:, :, None], W, axis=1)
-            Y[ks] = Yk
+        t, Y, ok = _evaluate_kernel(np.ascontiguousarray(self.A_all), np.ascontiguousarray(lp.A_F),
+                                    lp.lb, lp.ub, row_val, basic, upper)
         eps = 1e-7 * self.scale
-        feas &= np.all(np.isfinite(t), axis=1)
+        feas = ok & np.all(np.isfinite(t), axis=1)
         feas &= np.all(t >= lp.lb - eps, axis=1) & np.all(t <= lp.ub + eps, axis=1)
         t = np.clip(t, lp.lb, lp.ub)
         if self.k_eq:
@@ -171,3 +136,110 @@ def _bounds_kernel(D, ids, N, lb, ub, beq, h, G, bF, ke):  # pragma: no cover - 
             tot += y[ke + i] * h[i]
         out[p] = tot
     return out
+
+
+@njit(cache=True, nogil=True)
+def _solve_small(A, B):  # pragma: no cover - compiled
+    """Solves A X = B in place (A: s x s, B: s x k) by Gaussian elimination with partial
+    pivoting; returns False if A is numerically singular."""
+    s = A.shape[0]
+    k = B.shape[1]
+    scale = 0.0
+    for i in range(s):
+        for j in range(s):
+            v = abs(A[i, j])
+            if v > scale:
+                scale = v
+    if scale == 0.0:
+        return s == 0
+    for c in range(s):
+        p = c
+        best = abs(A[c, c])
+        for i in range(c + 1, s):
+            v = abs(A[i, c])
+            if v > best:
+                best, p = v, i
+        if best <= 1e-13 * scale:
+            return False
+        if p != c:
+            for j in range(s):
+                A[c, j], A[p, j] = A[p, j], A[c, j]
+            for j in range(k):
+                B[c, j], B[p, j] = B[p, j], B[c, j]
+        piv = A[c, c]
+        for i in range(c + 1, s):
+            f = A[i, c] / piv
+            if f != 0.0:
+                for j in range(c, s):
+                    A[i, j] -= f * A[c, j]
+                for j in range(k):
+                    B[i, j] -= f * B[c, j]
+    for c in range(s - 1, -1, -1):
+        for j in range(k):
+            acc = B[c, j]
+            for i in range(c + 1, s):
+                acc -= A[c, i] * B[i, j]
+            B[c, j] = acc / A[c, c]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _evaluate_kernel(A, AF, lb, ub, row_val, basic, upper):  # pragma: no cover - compiled
+    K, r = basic.shape
+    m = lb.shape[0]
+    t = np.zeros((K, m))
+    Y = np.zeros((K, r, 3))
+    ok = np.zeros(K, np.bool_)
+    is_basic = np.zeros(m + r, np.bool_)
+    cols = np.empty(r, np.int64)
+    rows = np.empty(r, np.int64)
+    for k in range(K):
+        is_basic[:] = False
+        for i in range(r):
+            is_basic[basic[k, i]] = True
+        s = 0
+        for j in range(m):
+            if is_basic[j]:
+                cols[s] = j
+                s += 1
+        nt = 0
+        for i in range(r):
+            if not is_basic[m + i]:
+                rows[nt] = i
+                nt += 1
+        if nt != s:
+            continue
+        for j in range(m):
+            if is_basic[j]:
+                t[k, j] = 0.0
+            elif upper[k, j]:
+                t[k, j] = ub[j]
+            else:
+                t[k, j] = lb[j]
+        M = np.empty((s, s))
+        Mt = np.empty((s, s))
+        rhs = np.empty((s, 1))
+        W = np.empty((s, 3))
+        for a in range(s):
+            i = rows[a]
+            acc = row_val[i]
+            for j in range(m):
+                acc -= A[i, j] * t[k, j]
+            rhs[a, 0] = acc
+            for b in range(s):
+                M[a, b] = A[i, cols[b]]
+                Mt[b, a] = A[i, cols[b]]
+        for b in range(s):
+            for d in range(3):
+                W[b, d] = AF[d, cols[b]]
+        if not _solve_small(M, rhs):
+            continue
+        if not _solve_small(Mt, W):
+            continue
+        for b in range(s):
+            t[k, cols[b]] = rhs[b, 0]
+        for a in range(s):
+            for d in range(3):
+                Y[k, rows[a], d] = W[a, d]
+        ok[k] = True
+    return t, Y, ok
