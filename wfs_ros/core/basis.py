@@ -34,6 +34,23 @@ class Basis:
     c: np.ndarray  # (3,) the direction whose LP produced it
 
 
+@dataclass
+class BasisSet:
+    """Many bases as arrays (the warm-start seeds of a result)."""
+
+    basic: np.ndarray  # (K, r) int64 indices into z = [t; s]
+    upper: np.ndarray  # (K, m) bool: non-basic tension at its upper bound
+    c: np.ndarray  # (K, 3) the directions whose LPs produced them
+
+    def __len__(self) -> int:
+        return len(self.basic)
+
+    @staticmethod
+    def of(bases: list[Basis], m: int) -> "BasisSet":
+        return BasisSet(np.stack([b.basic for b in bases]).astype(np.int64),
+                        np.stack([b.upper[:m] for b in bases]), np.stack([b.c for b in bases]))
+
+
 def basis_from_status(col_status: np.ndarray, row_status: np.ndarray, c: np.ndarray) -> Basis | None:
     m = len(col_status)
     basic = np.concatenate([np.flatnonzero(col_status == BASIC), m + np.flatnonzero(row_status == BASIC)])
@@ -59,7 +76,7 @@ class BasisEvaluator:
         self.C = np.vstack([lp.A_F.T, np.zeros((self.r, 3))])  # objective n -> C n over z
         self.scale = max(1.0, float(np.max(np.abs(lp.ub))))
 
-    def evaluate(self, bases: list[Basis]):
+    def evaluate(self, bases):
         """Returns ``(feasible (K,), t (K, m), Y (K, r, 3))`` for the bases.
 
         Only the tight rows and the basic tensions form the square system to solve (the basic
@@ -69,8 +86,9 @@ class BasisEvaluator:
         if K == 0:
             return np.zeros(0, bool), np.zeros((0, m)), np.zeros((0, r, 3))
         lp = self.lp
-        basic = np.stack([b.basic for b in bases]).astype(np.int64)
-        upper = np.stack([b.upper[:m] for b in bases])
+        if not isinstance(bases, BasisSet):
+            bases = BasisSet.of(bases, m)
+        basic, upper = bases.basic, np.ascontiguousarray(bases.upper)
         row_val = np.concatenate([lp.b_eq, lp.h])
         t, Y, ok = _evaluate_kernel(np.ascontiguousarray(self.A_all), np.ascontiguousarray(lp.A_F),
                                     lp.lb, lp.ub, row_val, basic, upper)
@@ -88,8 +106,8 @@ class BasisEvaluator:
         """Per basis, the linear maps n -> (duals y, reduced costs) stacked: (K, r + m, 3).
 
         Reduced costs of the tensions before clipping are ``(A_F^T - A_all^T Y) n``."""
-        R = self.lp.A_F.T[None, :, :] - np.matmul(self.A_all.T[None, :, :], Y)
-        return np.concatenate([Y, R], axis=1)
+        return _dual_table_kernel(np.ascontiguousarray(Y), np.ascontiguousarray(self.A_all),
+                                  np.ascontiguousarray(self.lp.A_F))
 
     def upper_bounds(self, D: np.ndarray, N: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
         """Rigorous upper bounds of ``max n_p . F`` for pairs (dual table ``D[ids[p]]``, normal ``N[p]``)."""
@@ -243,3 +261,27 @@ def _evaluate_kernel(A, AF, lb, ub, row_val, basic, upper):  # pragma: no cover 
                 Y[k, rows[a], d] = W[a, d]
         ok[k] = True
     return t, Y, ok
+
+
+@njit(cache=True, nogil=True)
+def _dual_table_kernel(Y, A, AF):  # pragma: no cover - compiled
+    K, r, _ = Y.shape
+    m = A.shape[1]
+    D = np.empty((K, r + m, 3))
+    for k in range(K):
+        for i in range(r):
+            for d in range(3):
+                D[k, i, d] = Y[k, i, d]
+        for j in range(m):
+            for d in range(3):
+                D[k, r + j, d] = AF[d, j]
+        for i in range(r):
+            y0, y1, y2 = Y[k, i, 0], Y[k, i, 1], Y[k, i, 2]
+            if y0 == 0.0 and y1 == 0.0 and y2 == 0.0:
+                continue
+            for j in range(m):
+                a = A[i, j]
+                D[k, r + j, 0] -= a * y0
+                D[k, r + j, 1] -= a * y1
+                D[k, r + j, 2] -= a * y2
+    return D

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from ..lp.base import INFEASIBLE
-from .basis import BasisEvaluator, basis_from_status
+from .basis import BasisEvaluator, BasisSet, basis_from_status
 from .constraints import ellipse_measure, shear_ratio
 from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITERATION_CAP, OK,
                      SOLVER_FAILURE, WFSResult)
@@ -47,39 +47,59 @@ class _Vertices:
         self.points: list[np.ndarray] = []
         self.tensions: list[np.ndarray] = []
         self.vbases: list[list[int]] = []  # vertex -> basis ids
-        self.bases: list = []
-        self.Y: list[np.ndarray] = []  # basis id -> (r, 3) dual factors
+        # bases as rows of arrays (basis id = row): basic indices, tension-at-upper flags, direction
+        r = self.ev.r if use_bases else 0
+        self._Bb = np.zeros((256, r), np.int64)
+        self._Bu = np.zeros((256, lp.m), bool)
+        self._Bc = np.zeros((256, 3))
+        self.nb = 0
+        self.Y: list = []  # basis id -> its dual-table row (r + m, 3), True once in _D, None = to do
         self.lp_count = 0
         self.failure: str | None = None
         self.infeasible = False
         self.scale = 1.0
         self._P = np.empty((256, 3))
         self._D = None
-        self._have = None
+        self._n_tabled = 0  # bases [0, _n_tabled) have their row of _D
         self.n_dropped = 0
+
+    def _grow_bases(self, need: int) -> None:
+        while len(self._Bb) < need:
+            self._Bb = np.vstack([self._Bb, np.zeros_like(self._Bb)])
+            self._Bu = np.vstack([self._Bu, np.zeros_like(self._Bu)])
+            self._Bc = np.vstack([self._Bc, np.zeros_like(self._Bc)])
+
+    def _push_basis(self, basis, table=None) -> int:
+        self._grow_bases(self.nb + 1)
+        i = self.nb
+        self._Bb[i], self._Bu[i], self._Bc[i] = basis.basic, basis.upper[: self.lp.m], basis.c
+        self.Y.append(table)
+        self.nb += 1
+        return i
+
+    def basis_set(self, ids) -> BasisSet:
+        ids = np.asarray(ids, dtype=np.int64)
+        return BasisSet(self._Bb[ids].copy(), self._Bu[ids].copy(), self._Bc[ids].copy())
 
     def dual_factors(self, ids: np.ndarray) -> np.ndarray:
         """The table of dual maps (:meth:`BasisEvaluator.dual_table`), complete for ``ids``."""
-        nb = len(self.bases)
+        nb = self.nb
         if self._D is None or len(self._D) < nb:
             cap = max(2 * nb, 256)
             D = np.zeros((cap, self.ev.r + self.lp.m, 3))
-            have = np.zeros(cap, bool)
             if self._D is not None:
                 D[: len(self._D)] = self._D
-                have[: len(self._have)] = self._have
-            self._D, self._have = D, have
-        pending = [i for i in range(nb) if not self._have[i] and self.Y[i] is not None]
-        missing = [i for i in range(nb) if not self._have[i] and self.Y[i] is None]
+            self._D = D
+        missing = [i for i in range(self._n_tabled, nb) if self.Y[i] is None]
         if missing:
-            _, _, Ym = self.ev.evaluate([self.bases[i] for i in missing])
-            for i, y in zip(missing, Ym):
-                self.Y[i] = y
-            pending += missing
-        if pending:
-            pending = np.asarray(pending)
-            self._D[pending] = self.ev.dual_table(np.stack([self.Y[i] for i in pending]))
-            self._have[pending] = True
+            _, _, Ym = self.ev.evaluate(self.basis_set(missing))
+            self._D[missing] = self.ev.dual_table(Ym)
+        done = [i for i in range(self._n_tabled, nb) if self.Y[i] is not None]
+        for i in done:
+            self._D[i] = self.Y[i]
+        for i in missing:
+            self.Y[i] = True
+        self._n_tabled = nb
         return self._D
 
     def query(self, c):
@@ -112,9 +132,7 @@ class _Vertices:
         k = self._find(F)
         bid = None
         if basis is not None:
-            self.bases.append(basis)
-            self.Y.append(Y)
-            bid = len(self.bases) - 1
+            bid = self._push_basis(basis, Y)
         if k >= 0:
             if bid is not None and len(self.vbases[k]) < 4:
                 self.vbases[k].append(bid)
@@ -137,12 +155,12 @@ class _Vertices:
         feas, T, Y = self.ev.evaluate(seeds)
         ok = np.flatnonzero(feas)
         if len(ok):
-            C = np.stack([seeds[k].c for k in ok])
+            C = seeds.c[ok]
             F = T[ok] @ self.lp.A_F.T + self.lp.b_F
             D = self.ev.dual_table(Y[ok])
             gap = self.ev.upper_bounds(D, C) - np.einsum("ij,ij->i", C, F)
             near = gap <= SEED_GAP * tol
-            ok, F = ok[near], F[near]
+            ok, F, D = ok[near], F[near], D[near]
         if len(ok):
             self.scale = max(self.scale, float(np.max(np.abs(F))))
             _, first, inverse = np.unique(np.round(F / (1e-9 * self.scale)), axis=0,
@@ -155,18 +173,26 @@ class _Vertices:
             need = base + len(first)
             while len(self._P) < need:
                 self._P = np.vstack([self._P, np.empty_like(self._P)])
-            for u in order:
-                k = ok[first[u]]
-                self._P[len(self.points)] = F[first[u]]
-                self.points.append(F[first[u]])
-                self.tensions.append(T[k])
-                self.vbases.append([])
-            for j, k in enumerate(ok):
-                v = slot[inverse[j]]
-                if len(self.vbases[v]) < 2:
-                    self.bases.append(seeds[k])
-                    self.Y.append(Y[k])
-                    self.vbases[v].append(len(self.bases) - 1)
+            pick = first[order]
+            self._P[base:need] = F[pick]
+            self.points.extend(F[pick])
+            self.tensions.extend(T[ok[pick]])
+            self.vbases.extend([] for _ in range(len(pick)))
+            # attach at most two bases per vertex, in the seeds' order
+            vert = slot[inverse]
+            srt = np.argsort(vert, kind="stable")
+            vs = vert[srt]
+            rank = np.arange(len(vs)) - np.searchsorted(vs, vs)  # position within its vertex group
+            keep = np.sort(srt[rank < 2])
+            ids = self.nb + np.arange(len(keep))
+            self._grow_bases(self.nb + len(keep))
+            src = ok[keep]
+            self._Bb[ids], self._Bu[ids], self._Bc[ids] = seeds.basic[src], seeds.upper[src], seeds.c[src]
+            self.nb += len(keep)
+            self.Y.extend(D[keep])
+            vb = self.vbases
+            for v, i in zip(vert[keep].tolist(), ids.tolist()):
+                vb[v].append(i)
         # Bases no longer primal feasible are dropped, not re-solved: the faces over the gap they
         # leave get their LPs in the main loop (measured: fewer LPs than re-solving each one).
         self.n_dropped = int(len(seeds) - len(ok))
@@ -301,18 +327,18 @@ def _face_bounds(V: _Vertices, simplices: np.ndarray, normals: np.ndarray) -> np
 def _ring_bounds(V: _Vertices, simplices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Like :func:`_face_bounds` over the bases of every vertex sharing a face with the face's
     vertices."""
-    nv = len(V.vbases)
-    # vertex -> neighbouring vertices through the hull's triangles
-    nb = [set() for _ in range(nv)]
-    for a, b, c in simplices.tolist():
-        nb[a].update((b, c))
-        nb[b].update((a, c))
-        nb[c].update((a, b))
+    own = simplices[faces]  # (R, 3)
+    # vertex -> incident faces (CSR over the flattened triangles)
+    flat = simplices.ravel()
+    order = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[order], np.arange(len(V.vbases) + 1))
+    inc_of = order // 3
     pf, ids = [], []
-    for f, face in zip(range(len(faces)), simplices[faces].tolist()):
-        verts = set(face).union(*(nb[v] for v in face))
-        for v in verts:
-            for bid in V.vbases[v]:
+    vb = V.vbases
+    for f, face in enumerate(own.tolist()):
+        near = set(simplices[np.concatenate([inc_of[starts[v]:starts[v + 1]] for v in face])].ravel().tolist())
+        for v in near:
+            for bid in vb[v]:
                 pf.append(f)
                 ids.append(bid)
     ub = np.full(len(faces), np.inf)
@@ -355,5 +381,5 @@ def finish(lp, hull, final, V, status, t0, tol, options=None, warm=False) -> WFS
         time_s=time.perf_counter() - t0, warm=warm, options=options, lp=lp,
     )
     if V.use_bases:
-        res.bases = [V.bases[b] for v in vid for b in V.vbases[v]]
+        res.bases = V.basis_set([b for v in vid for b in V.vbases[v]])
     return res
