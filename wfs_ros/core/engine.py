@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lp import make_backend
-from ..models.base import NAMED_DIRECTIONS
 from .ichm import ichm
 from .problem import WFSOptions, build_lp
 from .result import WFSResult
@@ -74,8 +73,8 @@ class CapacityEngine:
         t2 = time.perf_counter()
         res = self._solve(lp)
         t3 = time.perf_counter()
-        caps = np.array([res.capacity(u) for u in self.directions]) if len(self.directions) else np.zeros(0)
-        named = {k: res.capacity(v) for k, v in NAMED_DIRECTIONS.items()}
+        caps = res.capacities(self.directions) if len(self.directions) else np.zeros(0)
+        named = res.named_capacity()
         t4 = time.perf_counter()
         cyc = Cycle(q=np.asarray(q, float), state=state, result=res, capacities=caps, named=named,
                     timings={"matrices": t1 - t0, "constraints": t2 - t1, "ichm": t3 - t2,

@@ -33,6 +33,20 @@ def ray_through_halfspaces(normals, offsets, u, origin=None) -> float:
     return float(max(0.0, np.min(slack[pos] / nu[pos])))
 
 
+def rays_through_halfspaces(normals, offsets, U, origin=None) -> np.ndarray:
+    """:func:`ray_through_halfspaces` for many directions (rows of ``U``) at once."""
+    U = np.atleast_2d(np.asarray(U, dtype=float))
+    U = U / np.linalg.norm(U, axis=1)[:, None]
+    p = np.zeros(3) if origin is None else np.asarray(origin, dtype=float)
+    slack = offsets - normals @ p
+    if normals.shape[0] == 0 or np.min(slack) < -1e-6 * max(1.0, float(np.max(np.abs(offsets)))):
+        return np.full(len(U), np.nan)
+    NU = U @ normals.T  # (k, f)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = np.where(NU > 1e-12, slack[None, :] / NU, np.inf)
+    return np.maximum(0.0, lam.min(axis=1))
+
+
 @dataclass
 class WFSResult:
     status: str
@@ -83,8 +97,16 @@ class WFSResult:
             return float("nan"), None
         return ray_lp(self.lp, u, origin, backend=self.backend)
 
+    def capacities(self, U, origin=None) -> np.ndarray:
+        """Fast capacities along the rows of ``U`` (see :meth:`capacity`)."""
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        if not self.ok:
+            return np.full(len(U), np.nan)
+        return rays_through_halfspaces(self.normals, self.offsets, U, origin)
+
     def named_capacity(self) -> dict[str, float]:
-        return {k: self.capacity(v) for k, v in NAMED_DIRECTIONS.items()}
+        vals = self.capacities(np.array(list(NAMED_DIRECTIONS.values())))
+        return dict(zip(NAMED_DIRECTIONS, vals.tolist()))
 
     def support_value(self, c) -> float:
         """Support of the inner hull along ``c`` (max over vertices of c.F)."""
