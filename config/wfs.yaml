@@ -5,6 +5,14 @@
 # Parameters marked [startup] are read-only once the node runs; the others can be changed with
 # `ros2 param set /wfs_node NAME VALUE` and are validated (an invalid value is refused with the
 # reason).  `ros2 param describe /wfs_node NAME` shows each description and range.
+# A value of the wrong type, a bad model file or an invalid value stops the node at startup
+# with one "wfs_node: error:" line and exit code 2.  This file is parsed as YAML data by rcl
+# (tags such as !!python/... are ignored, nothing is ever executed).
+#
+# Network: the node's DDS sockets listen on 127.0.0.1 only (localhost discovery plus a Fast
+# DDS loopback profile the node applies itself).  To reach other machines, ask for it:
+#   ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET wfs_node --ros-args --params-file config/wfs.yaml
+# (or set your own FASTRTPS_DEFAULT_PROFILES_FILE / ROS_STATIC_PEERS).
 /**:
   ros__parameters:
     # ---- model [startup] -------------------------------------------------------------------
@@ -31,11 +39,16 @@
 
     # ---- input ---------------------------------------------------------------------------
     input_topic: /human/joint_states   # [startup] sensor_msgs/JointState, radians
-    qos_depth: 100                     # [startup] subscription depth: covers 1 s of 100 Hz input while a
-                                       #   cycle holds the Python GIL (the node still processes the newest only)
+    qos_depth: 1000                    # [startup] subscription depth: covers 1 s of 1 kHz input while the
+                                       #   executor waits for the Python GIL during a cycle (an overflow would lose
+                                       #   messages before the node counts them; the node still computes the newest only)
     # joint_map: ["r_shoulder_elevation=shoulder_elv"]  # [startup] extra 'source=coordinate' entries;
     #   the defaults map each model coordinate name and its '_r' variant to itself
     out_of_range: clamp                # clamp | reject, always reported in the status
+    # Input policy: NaN/inf, missing or ambiguous joints, wrong lengths -> answered "rejected"
+    # with the reason; extra joints ignored; zero stamp rejected, out-of-order "stamp_dropped",
+    # duplicate stamp not answered twice; while a cycle runs only the newest input is kept
+    # (the others are answered "superseded"): no backlog.
     future_stamp_tolerance: 1.0        # s; stamps further ahead of the node clock are processed, reported
 
     # ---- outputs --------------------------------------------------------------------------

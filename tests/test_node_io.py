@@ -223,3 +223,82 @@ def test_stats_snapshot():
     assert snap["output_rate_hz"] == pytest.approx(0.5)
     assert snap["latency_p50_s"] == pytest.approx(0.01)
     assert snap["counts"] == {"ok": 1, "superseded": 1}
+
+
+# -- the whole input path: gate, then map (InputPipeline) -------------------------------------------
+
+from wfs_ros.node_io import SUPERSEDED, InputPipeline  # noqa: E402
+
+_stamp_values = st.one_of(
+    st.integers(-3, 40).map(lambda k: NOW - 10**9 + k * 10**6),  # around the node clock, with repeats
+    st.integers(2, 6).map(lambda s: NOW + s * 10**9),  # ahead of the clock beyond the tolerance
+    st.sampled_from([0, -5, None, "12", 1.5, 2**70]),  # zero, negative, wrong types, huge
+)
+_message = st.tuples(_stamp_values, st.one_of(
+    st.tuples(st.just(list(COORDINATES)), st.lists(any_float, min_size=7, max_size=7)),
+    st.tuples(st.just(list(COORDINATES)), in_range_q.map(list)),
+    st.tuples(any_names, st.lists(any_float, max_size=12)),
+), st.booleans())
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
+@given(msgs=st.lists(_message, min_size=1, max_size=40), policy=st.sampled_from(["clamp", "reject"]))
+def test_pipeline_properties(msgs, policy):
+    """Arbitrary stamps and contents, some superseded before their cycle: nothing raises; a
+    message is answered unless its stamp was already answered; each positive stamp at most once
+    (zero / negative stamps are rejected each time); what passes the gate is newer than what
+    passed before (unless re-based after a stamp from the future); what is to be computed has a
+    finite in-range posture; every non-computed answer has a reason."""
+    pipe = InputPipeline(mapper(policy), StampGate(future_tolerance_s=1.0))
+    answered: dict = {}
+    computed: list[int] = []
+    for stamp, (names, pos), superseded in msgs:
+        d = (pipe.supersede(stamp, NOW, newer_ns=NOW) if superseded else pipe.decide(stamp, NOW, names, pos))
+        assert d.status in (ACCEPTED, CLAMPED, REJECTED, STAMP_DROPPED, DUPLICATE, SUPERSEDED)
+        if not d.answer:
+            assert d.status == DUPLICATE and d.stamp_ns in answered
+            continue
+        assert d.stamp_ns not in answered or d.stamp_ns <= 0, "a stamp answered twice"
+        answered[d.stamp_ns] = d.status
+        passed = d.status in (ACCEPTED, CLAMPED, SUPERSEDED) or (d.status == REJECTED and d.stamp_ns > 0)
+        if passed:  # passed the stamp gate (a positive stamp is only rejected for its contents)
+            if computed and d.stamp_ns <= computed[-1]:
+                assert "re-based" in d.reason  # only after a stamp from the future
+            computed.append(d.stamp_ns)
+        if d.compute:
+            assert not superseded and d.status in (ACCEPTED, CLAMPED)
+            assert d.q.shape == (7,) and np.all(np.isfinite(d.q)) and np.all(d.q >= LO) and np.all(d.q <= HI)
+            assert d.stamp_ns > 0
+            assert (d.status == CLAMPED) == bool(d.reason and "clamped" in d.reason)
+        else:
+            assert d.q is None and d.reason
+            if superseded:
+                assert d.status in (SUPERSEDED, STAMP_DROPPED, REJECTED)
+
+
+def test_pipeline_rejected_contents_use_up_the_stamp():
+    pipe = InputPipeline(mapper(), StampGate())
+    s = NOW - 10**6
+    d = pipe.decide(s, NOW, ["nope"], [0.0])
+    assert d.status == REJECTED and d.answer and "missing" in d.reason
+    again = pipe.decide(s, NOW, list(COORDINATES), list((LO + HI) / 2))
+    assert again.status == DUPLICATE and not again.answer  # its one answer was the rejection
+    ok = pipe.decide(s + 1, NOW, list(COORDINATES), list((LO + HI) / 2))
+    assert ok.status == ACCEPTED and ok.compute
+
+
+def test_stats_accounting_balances():
+    st_ = NodeStats()
+    for _ in range(5):
+        st_.on_receive()
+    st_.on_answer("ok", True, latency_s=0.01)
+    st_.on_answer("superseded", False)
+    st_.on_not_answered("duplicate_not_answered")
+    snap = st_.snapshot()
+    assert snap["in_flight"] == 2 and snap["not_answered"] == 1
+    st_.on_answer("rejected", False)
+    st_.on_answer("ok", True)
+    st_.on_stage("overhead", 0.004)
+    snap = st_.snapshot()
+    assert snap["in_flight"] == 0 and snap["received"] == snap["answered"] + snap["not_answered"]
+    assert snap["stages"]["overhead"][0] == pytest.approx(0.004)

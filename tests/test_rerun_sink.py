@@ -96,3 +96,57 @@ def test_rrd_roundtrip(tmp_path, cycles):
     # skeleton: six named points
     tbl, _, _ = _rows(store, "/world/skeleton/points")
     assert all(len(p) == 6 for p in tbl.column("Points3D:positions").to_pylist())
+
+
+def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
+    """The node's rerun thread: submit never waits, a pending cycle is replaced (counted as
+    skipped), the last one is logged at close, a failing sink does not stop the thread."""
+    import threading
+
+    from rerun.chunk import RrdReader
+
+    from wfs_ros.sinks.rerun_sink import RerunWorker
+
+    path = tmp_path / "w.rrd"
+    sink = RerunSink(f"file:{path}", scale_m_per_n=SCALE)
+    gate = threading.Event()
+    real = sink.log_cycle
+    calls = []
+
+    def slow_log(stamp_s, cycle, unconstrained=None):
+        gate.wait(10.0)  # the first log blocks until the test has submitted the rest
+        calls.append(stamp_s)
+        if stamp_s == STAMP0 + 1.0:
+            raise RuntimeError("sink failure")
+        real(stamp_s, cycle, unconstrained=unconstrained)
+
+    sink.log_cycle = slow_log
+    errors = []
+    w = RerunWorker(sink, on_error=errors.append)
+    w.submit(STAMP0, cycles[0][0])
+    import time
+
+    t_end = time.monotonic() + 5
+    while w.pending and time.monotonic() < t_end:  # the thread took the first job
+        time.sleep(0.01)
+    w.submit(STAMP0 + 1.0, cycles[1][0])  # replaced by the next one before being logged
+    w.submit(STAMP0 + 2.0, cycles[2][0])
+    assert w.skipped == 1 and w.submitted == 3
+    gate.set()
+    w.close()
+    assert calls == [STAMP0, STAMP0 + 2.0] and not errors and w.logged == 2
+    store = RrdReader(path).store()
+    _, stamps, _ = _rows(store, "/capacity/front")
+    np.testing.assert_allclose(np.array(stamps) * 1e-9, [STAMP0, STAMP0 + 2.0], atol=1e-6)
+    # a failing sink is reported, the thread goes on
+    sink2 = RerunSink("off")
+    boom = []
+    sink2.log_cycle = lambda *a, **k: (_ for _ in ()).throw(RuntimeError("boom"))
+    w2 = RerunWorker(sink2, on_error=boom.append)
+    w2.submit(STAMP0, cycles[0][0])
+    t_end = time.monotonic() + 5
+    while not boom and time.monotonic() < t_end:
+        time.sleep(0.01)
+    w2.submit(STAMP0 + 1, cycles[0][0])
+    w2.close()
+    assert len(boom) == 2 and w2.errors == 2 and w2.logged == 0

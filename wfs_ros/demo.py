@@ -7,8 +7,10 @@
 3. collects, in this process, every input message and every WrenchFeasibleSet answer;
 4. stops the node (SIGINT: the .rrd is finalised) and prints a summary.
 
-All three processes use ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the demo's own
-``ROS_DOMAIN_ID`` (``--domain-id``, default 42).  Exit code 0 when every input stamp got
+All three processes use ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the demo's own
+``ROS_DOMAIN_ID`` (``--domain-id``, default 42) and the loopback DDS profile of
+:mod:`wfs_ros.node` (``OUT/wfs_fastdds_loopback.xml``): none of them listens on a
+non-loopback address (:func:`child_environment`).  Exit code 0 when every input stamp got
 exactly one answer, at least one cycle was computed, the node exited cleanly and the .rrd was
 written; 1 otherwise.
 
@@ -52,6 +54,20 @@ def default_params_file() -> Path:
         return Path(get_package_share_directory("wfs_ros")) / "config" / "wfs.yaml"
     except Exception:  # noqa: BLE001
         return repo
+
+
+def child_environment(domain: int, directory) -> dict:
+    """Environment of the demo's processes: localhost discovery, the demo's ``ROS_DOMAIN_ID`` and
+    the loopback DDS profile of :mod:`wfs_ros.node` (written into ``directory``), so that no
+    process of the demo listens on a non-loopback address."""
+    from .node import loopback_env
+
+    env = loopback_env(os.environ, directory)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONPATH"] = str(PKG.parent) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -141,11 +157,12 @@ def main(argv=None) -> int:
         print(f"wfs_demo: error: parameter file {params} not found", file=sys.stderr)
         return 1
     bag = Path(args.bag)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(PKG.parent) + os.pathsep + env.get("PYTHONPATH", "")
+    env = child_environment(args.domain_id, out)
+    # this process (the checking subscriber) uses the same DDS settings as its children
+    for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "AMENT_PREFIX_PATH", "FASTRTPS_DEFAULT_PROFILES_FILE"):
+        os.environ[k] = env[k]
+    for k in ("ROS_STATIC_PEERS", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        os.environ.pop(k, None)
 
     import yaml
 

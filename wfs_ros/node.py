@@ -34,6 +34,55 @@ that maximises the *first* configured output direction (``front`` = +x when
 Every callback body is guarded: an exception becomes a status answer
 (``STATUS_INTERNAL_ERROR``) and a log line, never a dead node.  Bad startup parameters or a
 bad model print one error line and exit with code 2.
+
+Reliability policies (each has a test in tests/test_reliability.py, tests/test_node.py or
+tests/test_node_io.py; the input rules are in :mod:`wfs_ros.node_io`):
+
+==========================================  ==================================================
+input or fault                              answer (one per input stamp) / behaviour
+==========================================  ==================================================
+NaN / inf, missing / renamed joints, wrong  ``STATUS_INPUT_REJECTED`` with the reason, no
+lengths, empty or duplicated names          geometry; extra joints are ignored
+angle outside the model range               ``out_of_range``: ``clamp`` -> ``STATUS_INPUT_CLAMPED``
+                                            (computed at the clamped posture), ``reject`` ->
+                                            rejected; the coordinates are named in status_text
+zero stamp / out-of-order stamp             rejected / ``STATUS_STAMP_DROPPED``
+duplicate stamp                             not answered again (counted: ``duplicate_not_answered``)
+stamp from the future (> tolerance)         processed, reported in status_text and counted
+burst faster than a cycle                   newest computed, the others ``STATUS_SUPERSEDED``
+                                            at once: no backlog; pauses cost nothing
+LP infeasible                               ``STATUS_GH_INFEASIBLE`` / ``STATUS_INFEASIBLE``
+LP numerical failure, OSQP not converged    ``STATUS_SOLVER_FAILURE`` (the solver's words in
+                                            status_text)
+an exception in the computation             ``STATUS_INTERNAL_ERROR``
+a claimed polytope that fails the node's    ``STATUS_SOLVER_FAILURE`` ("result rejected by the
+certificate (:func:`check_result`)          node"): never published as geometry
+ICHM LP budget (``max_lps``) exhausted      ``STATUS_ITERATION_CAP``: the inner polytope found so
+                                            far (every vertex a real LP optimum), tolerance_reached
+                                            says how far from converged
+after any failed cycle                      the warm-start state is dropped and the LP backend
+                                            replaced: the next cycle starts cold
+bad / corrupt model, bad parameter value,   one ``wfs_node: error:`` line, exit code 2 (also a
+unparsable parameter file                   ``-p`` value rcl would silently drop for its type)
+runtime parameter change                    validated; refused with the reason (read-only ones
+                                            at startup only)
+slow, frozen or vanished subscriber         no effect on the node (keep-last publishers; the
+                                            marker and JRF are only built when subscribed)
+==========================================  ==================================================
+
+Accounting: the diagnostics give ``received``, ``answered``, ``not_answered`` (duplicates)
+and ``in_flight`` (``received - answered - not_answered``: 0 when idle), counts by status,
+and the node's own time per computed cycle outside the capacity core (``overhead_p50_ms``,
+and the ``input`` / ``message`` / ``publish`` / ``marker`` stages).
+
+Network: the node listens on loopback only unless asked (:func:`dds_network_policy`: a Fast
+DDS profile keeps its DDS sockets on 127.0.0.1; ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` or
+a profile of one's own opts out).  rerun opens a listener only with ``rerun:=spawn`` /
+``serve`` (opt-in).  Parameter files are parsed by rcl's YAML parser (tags are ignored,
+nothing is executed); the demo reads them with ``yaml.safe_load``.
+
+rerun: cycles are logged on a thread of their own, newest-only (``RerunWorker``), so the
+answer never waits for rerun.
 """
 from __future__ import annotations
 
@@ -51,8 +100,8 @@ from .core.constraints import POLYGON_KINDS
 from .lp import BACKENDS
 from .models.base import COORDINATES, FORCE_MODELS, NAMED_DIRECTIONS
 from .node_io import (
-    DUPLICATE, OUT_OF_RANGE_POLICIES, REJECTED, STAMP_DROPPED, JointMapper, LatestSlot,
-    NodeStats, StampGate, parse_joint_map, stamp_to_ns,
+    CLAMPED, DUPLICATE, OUT_OF_RANGE_POLICIES, REJECTED, STAMP_DROPPED, SUPERSEDED, InputPipeline,
+    JointMapper, LatestSlot, NodeStats, StampGate, parse_joint_map, stamp_to_ns,
 )
 
 try:  # rclpy is needed to run the node, not to import the pure helpers of this module
@@ -117,6 +166,95 @@ def build_runtime_config(v: dict) -> RuntimeConfig:
                          frame_id=fid, marker_scale=float(v["marker_scale"]), warm=bool(v["warm_start"]))
 
 
+def check_result(res, rel_tol: float = 1e-3) -> str:
+    """``''`` if a result claiming a polytope (``ok`` / ``iteration_cap``) is a well-formed one
+    whose every vertex is certified, else what is wrong.  Certified: the vertex's muscle
+    tensions (``res.tensions``) lie within their bounds, satisfy the equilibrium rows and the GH
+    constraints ``G t <= h`` of the cycle's LP, and produce that vertex force, all within
+    ``rel_tol`` of the problem's scale.  The node never publishes geometry that fails this: an LP
+    backend returning garbage as "optimal" cannot become an invented polytope."""
+    V = np.asarray(res.vertices, dtype=float)
+    F = np.asarray(res.faces)
+    N = np.asarray(res.normals, dtype=float)
+    d = np.asarray(res.offsets, dtype=float)
+    if V.ndim != 2 or V.shape[1:] != (3,) or len(V) < 4:
+        return f"{len(V)} vertices (a polytope needs at least 4)"
+    if F.ndim != 2 or F.shape[1:] != (3,) or len(F) < 4:
+        return f"{len(F)} faces (a polytope needs at least 4)"
+    if N.shape != (len(F), 3) or d.shape != (len(F),):
+        return "face normals / offsets do not match the faces"
+    if not (np.isfinite(V.sum()) and np.isfinite(N.sum()) and np.isfinite(d.sum())):
+        return "non-finite vertices, face normals or offsets"
+    if F.min() < 0 or F.max() >= len(V):
+        return "face indices out of range"
+    J = np.asarray(res.jrf_gf, dtype=float)
+    if J.shape != V.shape or not np.isfinite(J.sum()):
+        return "GH JRF per vertex missing or non-finite"
+    lp = getattr(res, "lp", None)
+    T = np.asarray(res.tensions, dtype=float)
+    if lp is None:
+        return "no LP data to certify the vertices"
+    if T.shape != (len(V), lp.m) or not np.isfinite(T.sum()):
+        return "muscle tensions per vertex missing or non-finite"
+    t_scale = max(1.0, float(np.max(np.abs(lp.ub[np.isfinite(lp.ub)]), initial=0.0)))
+    tol = rel_tol * t_scale
+    if float(np.max(lp.lb - T)) > tol or float(np.max(T - lp.ub)) > tol:
+        return "a vertex's muscle tensions are outside their bounds"
+    if lp.G.size and float(np.max(T @ lp.G.T - lp.h)) > tol:
+        return "a vertex violates the GH constraints"
+    if lp.A_eq.size and float(np.max(np.abs(T @ lp.A_eq.T - lp.b_eq))) > tol:
+        return "a vertex violates the equilibrium equations"
+    if float(np.max(np.abs(T @ lp.A_F.T + lp.b_F - V))) > rel_tol * max(1.0, float(np.max(np.abs(V)))):
+        return "a vertex is not the force its tensions produce"
+    return ""
+
+
+def command_line_parameters(argv, node_name: str = "wfs_node") -> list:
+    """``(name, raw value)`` of every ``-p`` / ``--param NAME:=VALUE`` after ``--ros-args``
+    (``NODE:NAME:=VALUE`` only for this node)."""
+    out, ros, i = [], False, 0
+    args = list(argv)
+    while i < len(args):
+        a = args[i]
+        if a == "--ros-args":
+            ros = True
+        elif a == "--":
+            ros = False
+        elif ros and a in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
+            name, raw = args[i + 1].split(":=", 1)
+            if ":" in name:
+                node, name = name.rsplit(":", 1)
+                if node.strip("/").split("/")[-1] != node_name:
+                    name = None
+            if name:
+                out.append((name, raw))
+            i += 1
+        i += 1
+    return out
+
+
+def _applied(value, raw: str) -> bool:
+    """Whether a parameter's value is what the command line asked for (``raw``, YAML text)."""
+    import yaml
+
+    if isinstance(value, str) and value == raw:
+        return True
+    try:
+        want = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        return False
+    if isinstance(value, str) or isinstance(want, str):
+        return isinstance(value, str) and isinstance(want, str) and value == want
+    if isinstance(value, bool) or isinstance(want, bool):
+        return value is want or (isinstance(value, bool) and isinstance(want, bool) and value == want)
+    try:
+        a = np.asarray(list(value) if not np.isscalar(value) else value, dtype=float)
+        b = np.asarray(want, dtype=float)
+        return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+    except (TypeError, ValueError):
+        return value == want
+
+
 @dataclass
 class _Item:
     msg: object
@@ -163,7 +301,9 @@ def _param_specs():
         ("jrf_topic", "~/gh_jrf", "geometry_msgs/Vector3Stamped GH JRF output topic", {}, True),
         ("diagnostics_topic", "/diagnostics", "diagnostic_msgs/DiagnosticArray topic", {}, True),
         ("service_name", "~/max_force", "wfs_msgs/srv/MaxForce service name", {}, True),
-        ("qos_depth", 100, "input subscription queue depth (keep-last): must cover the input arriving during the longest GIL stall of a cycle (100 = 1 s at 100 Hz)", ir(1, 10000), True),
+        ("qos_depth", 1000, "input subscription queue depth (keep-last): must cover the input arriving while the "
+                            "executor thread waits for the GIL during a cycle (1000 = 1 s at 1 kHz); an overflow "
+                            "would lose messages before the node sees them", ir(1, 100000), True),
         ("out_of_range", "clamp", "angles outside the model range: 'clamp' (reported) or 'reject'", {}, False),
         ("future_stamp_tolerance", 1.0, "stamps further ahead of the node clock (s) are processed but "
                                         "reported", fr(0.0, 3600.0), False),
@@ -179,7 +319,8 @@ def _param_specs():
 class WFSNode(Node):
     """See the module docstring.  Construction raises :class:`StartupError` on bad input."""
 
-    def __init__(self, node_name: str = "wfs_node", **kwargs):
+    def __init__(self, node_name: str = "wfs_node", argv: list | None = None, **kwargs):
+        """``argv``: the process' command line, to check that every ``-p NAME:=VALUE`` was applied."""
         super().__init__(node_name, **kwargs)
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
@@ -193,6 +334,7 @@ class WFSNode(Node):
         self._closed = False
         self._worker = None
         self.sink = None
+        self.rerun = None
         # -- parameters ------------------------------------------------------------------------
         self._specs = {s[0]: s for s in _param_specs()}
         for name, default, desc, extra, ro in self._specs.values():
@@ -205,6 +347,13 @@ class WFSNode(Node):
         unknown = sorted(k for k in overrides if not self.has_parameter(k) and not k.startswith("qos_overrides."))
         if unknown:
             raise StartupError(f"unknown parameter(s) {unknown}; known: {sorted(self._specs)}")
+        for name, raw in command_line_parameters(argv or [], node_name):
+            if name in self._specs and not _applied(self.get_parameter(name).value, raw):
+                # rcl merges -p values into the --params-file ones and silently keeps the file's
+                # value when the types differ: refuse instead of running with another value
+                raise StartupError(f"parameter '{name}': command-line value {raw!r} was not applied (the "
+                                   f"parameter is {self.get_parameter(name).type_.name}, now "
+                                   f"{self.get_parameter(name).value!r}): wrong type?")
         try:
             self.config = build_runtime_config(self._values())
         except ValueError as exc:
@@ -231,18 +380,19 @@ class WFSNode(Node):
 
         self.engine = CapacityEngine(self.model, self.config.options, directions=self.config.directions,
                                      warm=self.config.warm)
-        self.free_engine = None
+        free_engine = None
         if v["rerun_unconstrained"]:
-            self.free_engine = CapacityEngine(self.model, self.config.options.with_(constraints="none"),
-                                              warm=self.config.warm)
+            free_engine = CapacityEngine(self.model, self.config.options.with_(constraints="none"),
+                                         warm=self.config.warm)
         try:
             jmap = parse_joint_map(v["joint_map"] or [])
             self.mapper = JointMapper(self.model.ranges, jmap, out_of_range=self.config.out_of_range)
             self.gate = StampGate(future_tolerance_s=self.config.future_tolerance_s)
         except ValueError as exc:
             raise StartupError(f"bad parameters: {exc}") from exc
-        # -- rerun (opt-in) ------------------------------------------------------------------------
-        from .sinks.rerun_sink import RerunSink, parse_rerun_mode
+        self.inputs = InputPipeline(self.mapper, self.gate)
+        # -- rerun (opt-in), logged on its own thread -----------------------------------------------
+        from .sinks.rerun_sink import RerunSink, RerunWorker, parse_rerun_mode
 
         try:
             mode = parse_rerun_mode(str(v["rerun"]))
@@ -252,6 +402,11 @@ class WFSNode(Node):
             raise StartupError(f"parameter 'rerun': {exc}") from exc
         if mode.kind == "serve":
             self.get_logger().warning(f"rerun gRPC server listening on ALL interfaces: {self.sink.url}")
+        elif mode.kind == "spawn":
+            self.get_logger().warning("rerun viewer spawned: it listens on port 9876 (all interfaces)")
+        self.rerun = None
+        if self.sink.enabled:
+            self.rerun = RerunWorker(self.sink, free_engine=free_engine, on_error=self._on_rerun_error)
         # -- ROS interfaces -----------------------------------------------------------------------
         self._W = WrenchFeasibleSet
         self._MaxForce = MaxForce
@@ -325,17 +480,13 @@ class WFSNode(Node):
         if cfg.options != self.engine.options or warm != self.engine.warm:
             self.engine.set_options(cfg.options)
             self.engine.warm = warm
-            if self.free_engine is not None:
-                self.free_engine.set_options(cfg.options.with_(constraints="none"))
-                self.free_engine.warm = warm
+            if self.rerun is not None and self.rerun.free_engine is not None:
+                self.rerun.free_engine.warm = warm
         if cfg.directions.shape != self.engine.directions.shape or not np.array_equal(cfg.directions,
                                                                                       self.engine.directions):
             self.engine.directions = cfg.directions
         self.mapper.out_of_range = cfg.out_of_range
         self.gate.future_tol_ns = int(round(cfg.future_tolerance_s * 1e9))
-        if self.sink is not None:
-            self.sink.scale = cfg.marker_scale
-            self.sink.jrf_direction = np.asarray(cfg.jrf_direction, float)
 
     # ---------------------------------------------------------------------------- callbacks
     def _on_joint_state(self, msg) -> None:
@@ -352,22 +503,32 @@ class WFSNode(Node):
                 superseded, latest = self.slot.take(timeout=0.2)
                 if latest is None:
                     continue
-                with self._lock:
-                    cfg = self.config
-                self._apply_config(cfg)
-                newer = self._stamp_of(latest)
-                for item in superseded:
-                    self._answer_superseded(item, newer, cfg)
-                self._process(latest, cfg)
+                self._cycle(superseded, latest)
             except Exception as exc:  # noqa: BLE001 - the worker never dies
                 self.get_logger().error(f"worker: {type(exc).__name__}: {exc}")
 
+    def _cycle(self, superseded: list, latest: _Item) -> None:
+        with self._lock:
+            cfg = self.config
+        self._apply_config(cfg)
+        newer = self._stamp_of(latest)
+        for item in superseded:
+            self._answer_superseded(item, newer, cfg)
+        self._process(latest, cfg)
+
+    def process_now(self, msg, recv_clock_ns: int | None = None) -> None:
+        """Run one cycle on ``msg`` in the calling thread, as the worker would (for in-process
+        tests and tools; do not mix with a running input subscription)."""
+        self.stats.on_receive()
+        now = self.get_clock().now().nanoseconds if recv_clock_ns is None else int(recv_clock_ns)
+        self._cycle([], _Item(msg, time.monotonic(), now))
+
     @staticmethod
-    def _stamp_of(item: _Item) -> int:
+    def _stamp_of(item: _Item):
         try:
             return stamp_to_ns(item.msg.header.stamp.sec, item.msg.header.stamp.nanosec)
-        except Exception:  # noqa: BLE001
-            return 0
+        except Exception:  # noqa: BLE001 - the pipeline rejects it with the reason
+            return None
 
     def _publish_status(self, stamp_ns: int, status: str, text: str, cfg: RuntimeConfig, item: _Item | None,
                         q=None, delete_marker: bool = False) -> None:
@@ -377,98 +538,131 @@ class WFSNode(Node):
         m = status_only_message(stamp_ns, status, text, frame_id=cfg.frame_id, model=self.model_name,
                                 coordinate_names=COORDINATES, options=cfg.options, directions=cfg.directions, q=q)
         self.pub_wfs.publish(m)
-        if delete_marker:
+        if delete_marker and self.pub_marker.get_subscription_count():
             self.pub_marker.publish(_del(stamp_ns, frame_id=cfg.frame_id))
         lat = time.monotonic() - item.recv_mono if item is not None else None
         self.stats.on_answer(status, computed=False, latency_s=lat)
 
-    def _gate(self, item: _Item, cfg: RuntimeConfig):
-        stamp = self._stamp_of(item)
-        v = self.gate.check(stamp, item.recv_clock_ns)
-        if v.status == DUPLICATE:
-            self.stats.count("duplicate_not_answered")
-            self.get_logger().warning(v.reason, throttle_duration_sec=5.0)
-            return stamp, None
-        if v.status in (STAMP_DROPPED, REJECTED):
-            status = "stamp_dropped" if v.status == STAMP_DROPPED else "rejected"
-            self._publish_status(stamp, status, v.reason, cfg, item)
-            self.get_logger().warning(v.reason, throttle_duration_sec=5.0)
-            return stamp, None
-        if v.future:
+    def _not_computed(self, d, cfg: RuntimeConfig, item: _Item, delete_marker: bool) -> None:
+        """Answer (or, for a duplicate, count) a decision that is not computed."""
+        if d.status == DUPLICATE:
+            self.stats.on_not_answered("duplicate_not_answered")
+            self.get_logger().warning(d.reason, throttle_duration_sec=5.0)
+            return
+        if d.future:
             self.stats.count("future_stamp")
-            self.get_logger().warning(v.reason, throttle_duration_sec=5.0)
-        return stamp, v
+        if d.status != SUPERSEDED:
+            self.get_logger().warning(f"input {d.status}: {d.reason}", throttle_duration_sec=5.0)
+        self._publish_status(max(d.stamp_ns, 0), d.status, d.reason, cfg, item, delete_marker=delete_marker)
 
-    def _answer_superseded(self, item: _Item, newer_ns: int, cfg: RuntimeConfig) -> None:
+    def _answer_superseded(self, item: _Item, newer_ns, cfg: RuntimeConfig) -> None:
         try:
-            stamp, v = self._gate(item, cfg)
-            if v is None:
-                return
-            self._publish_status(stamp, "superseded", f"superseded by a newer joint state (stamp {newer_ns} ns) "
-                                                      "before it could be processed", cfg, item)
+            d = self.inputs.supersede(self._stamp_of(item), item.recv_clock_ns, newer_ns)
+            self._not_computed(d, cfg, item, delete_marker=False)
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"superseded answer: {type(exc).__name__}: {exc}")
 
+    def _recover(self, cfg: RuntimeConfig, fresh_backend: bool) -> None:
+        """After a failed cycle: forget the warm-start state (the next cycle is cold) and, after
+        a solver fault, replace the LP backend by a new instance (no solver state survives)."""
+        self.engine.reset()
+        if fresh_backend:
+            from .lp import make_backend
+
+            self.engine.backend = make_backend(cfg.options.lp)
+        self.stats.count("cold_restart")
+
     def _process(self, item: _Item, cfg: RuntimeConfig) -> None:
+        """The newest message of a cycle: decide, compute, answer (exactly once)."""
         from .ros_convert import delete_marker, jrf_vector, polytope_marker, wfs_message
 
-        stamp = self._stamp_of(item)
+        t_in = time.perf_counter()
+        stamp = self._stamp_of(item) or 0
+        answered = False
         try:
-            stamp, v = self._gate(item, cfg)
-            if v is None:
-                return
             msg = item.msg
-            r = self.mapper.map(getattr(msg, "name", None), getattr(msg, "position", None))
-            notes = [s for s in (v.reason, r.reason if r.clamped else "") if s]
-            if not r.ok:
-                self._publish_status(stamp, "rejected", "; ".join([r.reason] + notes), cfg, item, delete_marker=True)
-                self.get_logger().warning(f"input rejected: {r.reason}", throttle_duration_sec=5.0)
+            d = self.inputs.decide(self._stamp_of(item), item.recv_clock_ns, getattr(msg, "name", None),
+                                   getattr(msg, "position", None))
+            stamp = max(d.stamp_ns, 0)
+            if not d.compute:
+                answered = d.status != DUPLICATE
+                self._not_computed(d, cfg, item, delete_marker=d.status == REJECTED)
                 return
+            if d.future:
+                self.stats.count("future_stamp")
+                self.get_logger().warning(d.reason, throttle_duration_sec=5.0)
+            t_c0 = time.perf_counter()
             try:
-                cyc = self.engine.compute(r.q)
+                cyc = self.engine.compute(d.q)
             except Exception as exc:  # noqa: BLE001 - solver / model fault: status, then a cold restart
-                self.engine.reset()
+                self._recover(cfg, fresh_backend=True)
+                answered = True
                 self._publish_status(stamp, "internal_error", f"computation failed: {type(exc).__name__}: {exc}",
-                                     cfg, item, q=r.q, delete_marker=True)
+                                     cfg, item, q=d.q, delete_marker=True)
                 self.get_logger().error(f"computation failed: {type(exc).__name__}: {exc}",
                                         throttle_duration_sec=5.0)
                 return
+            t_c1 = time.perf_counter()
+            res = cyc.result
+            problem = check_result(res) if res.ok else ""
+            if problem:  # the core claimed a polytope that is not one: never published as such
+                self._recover(cfg, fresh_backend=True)
+                answered = True
+                self._publish_status(stamp, core_status.SOLVER_FAILURE, f"result rejected by the node: {problem}",
+                                     cfg, item, q=d.q, delete_marker=True)
+                self.get_logger().error(f"cycle {stamp}: result rejected: {problem}", throttle_duration_sec=5.0)
+                return
+            ok = res.ok
+            if not ok:
+                # empty set, solver failure, degenerate: the next cycle starts cold, with a new
+                # LP backend (a genuinely infeasible posture costs one backend construction; a
+                # backend stuck in a bad state cannot make every later cycle fail)
+                self._recover(cfg, fresh_backend=True)
             with self._lock:  # before the answer: a client reacting to it sees this posture
-                self._latest = (stamp, cyc)
+                if ok:
+                    self._latest = (stamp, cyc)
             out = wfs_message(cyc, stamp, frame_id=cfg.frame_id, model=self.model_name, options=cfg.options,
-                              directions=cfg.directions, clamped=r.clamped, note="; ".join(notes))
+                              directions=cfg.directions, clamped=d.status == CLAMPED, note=d.reason)
+            t_m = time.perf_counter()
             self.pub_wfs.publish(out)
+            answered = True
             lat = time.monotonic() - item.recv_mono
-            ok = cyc.result.ok
-            if ok:
+            t_p = time.perf_counter()
+            status = "clamped" if (ok and d.status == CLAMPED) else res.status
+            self.stats.on_answer(status, computed=True, latency_s=lat, compute_s=cyc.timings.get("total"))
+            # secondary outputs: only built when someone listens
+            if self.pub_marker.get_subscription_count():
                 self.pub_marker.publish(polytope_marker(cyc, stamp, frame_id=cfg.frame_id,
-                                                        scale_m_per_n=cfg.marker_scale))
+                                                        scale_m_per_n=cfg.marker_scale) if ok
+                                        else delete_marker(stamp, frame_id=cfg.frame_id))
+            t_mk = time.perf_counter()
+            if ok and self.pub_jrf.get_subscription_count():
                 j = jrf_vector(cyc, stamp, cfg.jrf_direction, frame_id=cfg.frame_id)
                 if j is not None:
                     self.pub_jrf.publish(j)
-            else:
-                self.pub_marker.publish(delete_marker(stamp, frame_id=cfg.frame_id))
-                self.get_logger().warning(f"cycle {stamp}: {cyc.result.status} {cyc.result.detail}",
-                                          throttle_duration_sec=5.0)
-            status = "clamped" if (ok and r.clamped) else cyc.result.status
-            self.stats.on_answer(status, computed=True, latency_s=lat, compute_s=cyc.timings.get("total"))
-            self._log_rerun(stamp, cyc, r.q)
+            if not ok:
+                self.get_logger().warning(f"cycle {stamp}: {res.status} {res.detail}", throttle_duration_sec=5.0)
+            if self.rerun is not None:
+                self.rerun.submit(stamp * 1e-9, cyc, scale_m_per_n=cfg.marker_scale, jrf_direction=cfg.jrf_direction,
+                                  free_options=cfg.options.with_(constraints="none"))
+            t_end = time.perf_counter()
+            st = self.stats.on_stage
+            st("input", t_c0 - t_in)
+            st("message", t_m - t_c1)
+            st("publish", t_p - t_m)
+            st("marker", t_mk - t_p)
+            st("overhead", (t_end - t_in) - (t_c1 - t_c0))
         except Exception as exc:  # noqa: BLE001 - one answer even when something unexpected happens
             self.get_logger().error(f"cycle {stamp}: {type(exc).__name__}: {exc}")
-            try:
-                self._publish_status(stamp, "internal_error", f"{type(exc).__name__}: {exc}", cfg, item,
-                                     delete_marker=True)
-            except Exception:  # noqa: BLE001
-                pass
+            if not answered:
+                try:
+                    self._publish_status(stamp, "internal_error", f"{type(exc).__name__}: {exc}", cfg, item,
+                                         delete_marker=True)
+                except Exception:  # noqa: BLE001
+                    pass
 
-    def _log_rerun(self, stamp: int, cyc, q) -> None:
-        if self.sink is None or not self.sink.enabled:
-            return
-        try:
-            free = self.free_engine.compute(q).result if self.free_engine is not None else None
-            self.sink.log_cycle(stamp * 1e-9, cyc, unconstrained=free)
-        except Exception as exc:  # noqa: BLE001 - a sink problem never stops the node
-            self.get_logger().error(f"rerun: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
+    def _on_rerun_error(self, exc: Exception) -> None:
+        self.get_logger().error(f"rerun: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
 
     # ---------------------------------------------------------------------------- service
     def _on_max_force(self, request, response):
@@ -559,7 +753,13 @@ class WFSNode(Node):
             kv = [("input_rate_hz", f"{s['input_rate_hz']:.3f}"), ("output_rate_hz", f"{s['output_rate_hz']:.3f}"),
                   ("latency_p50_ms", ms(s["latency_p50_s"])), ("latency_p99_ms", ms(s["latency_p99_s"])),
                   ("compute_p50_ms", ms(s["compute_p50_s"])), ("compute_p99_ms", ms(s["compute_p99_s"])),
-                  ("received", str(s["received"])), ("answered", str(s["answered"]))]
+                  ("received", str(s["received"])), ("answered", str(s["answered"])),
+                  ("not_answered", str(s["not_answered"])), ("in_flight", str(s["in_flight"]))]
+            for name, (p50, p99) in sorted(s["stages"].items()):
+                kv += [(f"{name}_p50_ms", ms(p50)), (f"{name}_p99_ms", ms(p99))]
+            if self.rerun is not None:
+                kv += [("rerun_logged", str(self.rerun.logged)), ("rerun_skipped", str(self.rerun.skipped)),
+                       ("rerun_errors", str(self.rerun.errors))]
             kv += [(f"count_{k}", str(n)) for k, n in sorted(counts.items())]
             st.values = [KeyValue(key=k, value=v) for k, v in kv]
             arr = DiagnosticArray()
@@ -571,7 +771,7 @@ class WFSNode(Node):
 
     # ---------------------------------------------------------------------------- shutdown
     def close(self) -> None:
-        """Stop the worker and flush the rerun sink (idempotent)."""
+        """Stop the worker, log the pending rerun cycle and flush the sink (idempotent)."""
         if self._closed:
             return
         self._closed = True
@@ -579,16 +779,105 @@ class WFSNode(Node):
             self._stop.set()
             self.slot.close()
             self._worker.join(timeout=10.0)
-        if self.sink is not None:
-            try:
+        try:
+            if self.rerun is not None:
+                self.rerun.close()
+            elif self.sink is not None:
                 self.sink.close()
-            except Exception as exc:  # noqa: BLE001
-                self.get_logger().error(f"rerun close: {exc}")
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"rerun close: {exc}")
+
+
+#: Fast DDS profile that keeps a participant's listening sockets on the loopback interface:
+#: shared memory plus UDPv4 restricted to 127.0.0.1 (see :func:`dds_network_policy`).
+LOOPBACK_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- wfs_ros: DDS on this host only.  Shared memory, and UDPv4 on the loopback interface only. -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>wfs_udp_loopback</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      <maxInitialPeersRange>32</maxInitialPeersRange>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>wfs_shm</transport_id>
+      <type>SHM</type>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="wfs_loopback" is_default_profile="true">
+    <rtps>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <userTransports>
+        <transport_id>wfs_shm</transport_id>
+        <transport_id>wfs_udp_loopback</transport_id>
+      </userTransports>
+    </rtps>
+  </participant>
+</profiles>
+"""
+PROFILE_ENV_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+LOOPBACK_PROFILE_NAME = "wfs_fastdds_loopback.xml"
+
+
+def dds_network_policy(env) -> tuple[bool, str]:
+    """Whether the node applies :data:`LOOPBACK_PROFILE_XML` before creating its DDS participant.
+
+    What Fast DDS (2.14, rmw_fastrtps_cpp 8.4) does: with ``ROS_AUTOMATIC_DISCOVERY_RANGE=
+    LOCALHOST`` discovery goes to 127.0.0.1 only, but the participant's UDP *listening* sockets
+    (discovery and user-data unicast ports, e.g. 7410/7411 in domain 0, and port 7000) are bound
+    to 0.0.0.0, i.e. they accept datagrams from the network.  With the loopback profile they are
+    bound to 127.0.0.1.  What stays bound to other addresses are rmw's own UDP *send* sockets
+    (ephemeral ports on 0.0.0.0 and on each interface address): nothing reads them (a datagram
+    sent to one stays in its receive queue), so they are not listeners.
+
+    Policy: the profile is applied unless the user asked for the network or configured DDS
+    themselves: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` = ``SUBNET`` / ``SYSTEM_DEFAULT``,
+    ``ROS_STATIC_PEERS`` set, a Fast DDS profile file set (``FASTRTPS_DEFAULT_PROFILES_FILE`` /
+    ``FASTDDS_DEFAULT_PROFILES_FILE``), or another RMW than rmw_fastrtps_cpp.  An unset
+    discovery range becomes ``LOCALHOST`` (ROS' own default would be ``SUBNET``)."""
+    rmw = env.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
+    if rmw != "rmw_fastrtps_cpp":
+        return False, f"DDS as configured for {rmw} (the loopback profile is for Fast DDS only)"
+    for var in PROFILE_ENV_VARS:
+        if env.get(var):
+            return False, f"DDS as configured by {var}={env[var]}"
+    rng = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+    if rng in ("SUBNET", "SYSTEM_DEFAULT"):
+        return False, f"DDS on the network as asked (ROS_AUTOMATIC_DISCOVERY_RANGE={rng})"
+    if env.get("ROS_STATIC_PEERS"):
+        return False, f"DDS with static peers as asked (ROS_STATIC_PEERS={env['ROS_STATIC_PEERS']})"
+    return True, "DDS on this host only (localhost discovery, listening sockets on 127.0.0.1)"
+
+
+def write_loopback_profile(path) -> str:
+    """Write :data:`LOOPBACK_PROFILE_XML` to ``path`` (a file, or a directory to put it in)."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / LOOPBACK_PROFILE_NAME
+    p.write_text(LOOPBACK_PROFILE_XML)
+    return str(p)
+
+
+def loopback_env(env: dict, directory) -> dict:
+    """A copy of ``env`` for a ROS child process on this host only: localhost discovery and the
+    loopback profile (written into ``directory``)."""
+    out = dict(env)
+    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    out.pop("ROS_STATIC_PEERS", None)
+    out.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
+    out["FASTRTPS_DEFAULT_PROFILES_FILE"] = write_loopback_profile(directory)
+    return out
 
 
 def main(argv=None) -> int:
     """Entry point of ``wfs_node``: owns init / spin / shutdown.  Exit code 0, or 2 on a
-    startup error (bad parameters / model)."""
+    startup error (bad parameters / parameter file / model)."""
+    import os
+    import tempfile
+
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     argv = list(sys.argv if argv is None else argv)
@@ -597,9 +886,33 @@ def main(argv=None) -> int:
     # for 1 kHz input: a short interval keeps the subscription drained (the DDS queue never
     # overflows) at a small cost to the worker.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    rclpy.init(args=argv)
+    loopback, net_note = dds_network_policy(os.environ)
+    tmp_profile = None
+    if loopback:
+        fd, tmp_profile = tempfile.mkstemp(prefix="wfs_fastdds_loopback_", suffix=".xml")
+        with os.fdopen(fd, "w") as f:
+            f.write(LOOPBACK_PROFILE_XML)
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = tmp_profile
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+    def forget_profile():  # Fast DDS has read it once the participant exists
+        if tmp_profile is not None:
+            os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+            try:
+                os.unlink(tmp_profile)
+            except OSError:
+                pass
+
     try:
-        node = WFSNode()
+        rclpy.init(args=argv)
+    except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
+        forget_profile()
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"wfs_node: error: cannot initialise ROS (command line / parameter file): {msg}",
+              file=sys.stderr, flush=True)
+        return 2
+    try:
+        node = WFSNode(argv=argv)
     except StartupError as exc:
         print(f"wfs_node: error: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
@@ -607,6 +920,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:  # interrupted while loading the model
         rclpy.try_shutdown()
         return 130
+    finally:
+        forget_profile()
+    node.get_logger().info(net_note)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     rc = 0

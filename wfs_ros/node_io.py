@@ -40,6 +40,17 @@ Stamp policy (:class:`StampGate`, per message in arrival order; stamps in intege
   (``future=True``, the reason says by how much).  If the newest accepted stamp was such a
   future stamp, a later message that is not in the future re-bases the order (it is accepted,
   with a note) so one bogus stamp cannot lock the node out.
+
+The stamp policy runs *before* the joint mapping: a message whose contents are rejected still
+used up its stamp (it got its one answer, ``rejected``), so a resend with the same stamp is a
+duplicate.  :class:`InputPipeline` is that whole path (gate, then map) and is what the node
+calls; every :class:`Decision` says whether an answer is due, with which status, and why.
+
+Accounting (:class:`NodeStats`): every received message ends as exactly one of *answered*
+(one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
+stamp: counted as ``duplicate_not_answered``); ``in_flight = received - answered -
+not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
+arrived during one cycle, the gate remembers ``memory`` stamps, the windows are fixed-size.
 """
 from __future__ import annotations
 
@@ -67,8 +78,11 @@ OUT_OF_RANGE_POLICIES = ("clamp", "reject")
 __all__ = [
     "ACCEPTED", "CLAMPED", "REJECTED", "STAMP_DROPPED", "DUPLICATE", "INPUT_STATUSES",
     "OUT_OF_RANGE_POLICIES", "InputResult", "StampVerdict", "JointMapper", "StampGate",
-    "LatestSlot", "NodeStats", "parse_joint_map", "default_joint_map", "stamp_to_ns",
+    "LatestSlot", "NodeStats", "parse_joint_map", "default_joint_map", "stamp_to_ns", "Decision",
+    "InputPipeline", "SUPERSEDED",
 ]
+
+SUPERSEDED = "superseded"  # answered without computation: a newer message arrived first
 
 
 @dataclass(frozen=True)
@@ -261,6 +275,67 @@ class StampGate:
         return StampVerdict(ACCEPTED, (reason + note).lstrip("; "), future=future)
 
 
+@dataclass(frozen=True)
+class Decision:
+    """What the node does with one message (:class:`InputPipeline`)."""
+
+    stamp_ns: int
+    status: str  # ACCEPTED | CLAMPED | REJECTED | STAMP_DROPPED | DUPLICATE | SUPERSEDED
+    reason: str = ""
+    q: np.ndarray | None = None  # the posture to compute (ACCEPTED / CLAMPED only)
+    future: bool = False
+
+    @property
+    def answer(self) -> bool:
+        """False only for a duplicate stamp (it already got its one answer)."""
+        return self.status != DUPLICATE
+
+    @property
+    def compute(self) -> bool:
+        return self.q is not None
+
+
+class InputPipeline:
+    """Stamp gate then joint mapping, for one message at a time in arrival order; never raises."""
+
+    def __init__(self, mapper: JointMapper, gate: StampGate):
+        self.mapper = mapper
+        self.gate = gate
+
+    def _gate(self, stamp_ns: Any, now_ns: int) -> tuple[int, StampVerdict]:
+        try:
+            s = int(stamp_ns)
+        except Exception as exc:  # noqa: BLE001
+            return 0, StampVerdict(REJECTED, f"invalid stamp: {type(exc).__name__}: {exc}")
+        return s, self.gate.check(s, now_ns)
+
+    def decide(self, stamp_ns: Any, now_ns: int, names: Any, positions: Any) -> Decision:
+        """The newest message of a cycle: gate, then map.  ``q`` is set when it is to be computed."""
+        try:
+            s, v = self._gate(stamp_ns, now_ns)
+            if not v.accepted:
+                return Decision(s, v.status, v.reason)
+            r = self.mapper.map(names, positions)
+            notes = "; ".join(x for x in (v.reason, r.reason if r.clamped else "") if x)
+            if not r.ok:
+                return Decision(s, REJECTED, "; ".join(x for x in (r.reason, v.reason) if x), future=v.future)
+            return Decision(s, r.status, notes, q=r.q, future=v.future)
+        except Exception as exc:  # noqa: BLE001 - a decision, never an exception
+            return Decision(0, REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
+
+    def supersede(self, stamp_ns: Any, now_ns: int, newer_ns: int) -> Decision:
+        """A message replaced by a newer one before its cycle: gate only (its contents are not read)."""
+        try:
+            s, v = self._gate(stamp_ns, now_ns)
+            if not v.accepted:
+                return Decision(s, v.status, v.reason)
+            return Decision(s, SUPERSEDED, f"superseded by a newer joint state (stamp {newer_ns} ns) before it "
+                                           "could be processed" + (f"; {v.reason}" if v.reason else ""),
+                            future=v.future)
+        except Exception as exc:  # noqa: BLE001
+            return Decision(0, REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
+
+
 class LatestSlot:
     """Newest-only hand-off.  :meth:`put` never blocks; :meth:`take` returns
     ``(superseded, latest)``: every item put since the last take, in arrival order, where all
@@ -300,18 +375,22 @@ class LatestSlot:
 
 
 class NodeStats:
-    """Counts by status and sliding windows for the diagnostics (thread-safe)."""
+    """Counts by status, the accounting of every received message and sliding windows for the
+    diagnostics (thread-safe).  See the module doc for ``in_flight``."""
 
     def __init__(self, window_s: float = 5.0, latency_window: int = 1000):
         self._lock = threading.Lock()
         self.window_s = float(window_s)
         self.received = 0
         self.answered = 0
+        self.not_answered = 0
         self.counts: dict[str, int] = {}
         self._rx: deque[float] = deque()
         self._tx: deque[float] = deque()
         self._lat: deque[float] = deque(maxlen=latency_window)
         self._compute: deque[float] = deque(maxlen=latency_window)
+        self._stage: dict[str, deque] = {}
+        self._maxlen = latency_window
 
     def _trim(self, dq: deque, now: float) -> None:
         while dq and dq[0] < now - self.window_s:
@@ -325,8 +404,23 @@ class NodeStats:
             self._trim(self._rx, now)
 
     def count(self, status: str, n: int = 1) -> None:
+        """A count that is not an answer (e.g. ``future_stamp``, ``recovered``)."""
         with self._lock:
             self.counts[status] = self.counts.get(status, 0) + n
+
+    def on_not_answered(self, reason: str) -> None:
+        """A received message that gets no answer (a duplicate stamp)."""
+        with self._lock:
+            self.not_answered += 1
+            self.counts[reason] = self.counts.get(reason, 0) + 1
+
+    def on_stage(self, name: str, seconds: float) -> None:
+        """Time of one part of a cycle (``overhead``: the cycle's time outside the capacity core)."""
+        with self._lock:
+            dq = self._stage.get(name)
+            if dq is None:
+                dq = self._stage[name] = deque(maxlen=self._maxlen)
+            dq.append(float(seconds))
 
     def on_answer(self, status: str, computed: bool, latency_s: float | None = None,
                   compute_s: float | None = None, now: float | None = None) -> None:
@@ -351,16 +445,20 @@ class NodeStats:
             comp = np.array(self._compute) if self._compute else np.zeros(0)
 
             def pct(a, p):
-                return float(np.percentile(a, p)) if a.size else float("nan")
+                return float(np.percentile(a, p)) if len(a) else float("nan")
 
+            stages = {k: (pct(np.array(v), 50), pct(np.array(v), 99)) for k, v in self._stage.items()}
             return {
                 "received": self.received,
                 "answered": self.answered,
+                "not_answered": self.not_answered,
+                "in_flight": self.received - self.answered - self.not_answered,
                 "input_rate_hz": len(self._rx) / self.window_s,
                 "output_rate_hz": len(self._tx) / self.window_s,
                 "latency_p50_s": pct(lat, 50),
                 "latency_p99_s": pct(lat, 99),
                 "compute_p50_s": pct(comp, 50),
                 "compute_p99_s": pct(comp, 99),
+                "stages": stages,
                 "counts": dict(self.counts),
             }

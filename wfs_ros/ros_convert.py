@@ -9,9 +9,17 @@
 Only statuses ``ok``, ``iteration_cap`` (and ``clamped``, which is one of those computed at a
 clamped posture) carry geometry.  Every other answer has empty vertex/face/JRF arrays and NaN
 capacities, so nothing downstream can mistake it for a polytope.
+
+Speed: a polytope has a few hundred vertices and ~600 faces, i.e. ~2000 ``Point`` objects in
+the marker.  The generated message classes check every field of every element in Python
+(~2 us per Point); :func:`points_from_array` builds them from a float array without those
+checks (~0.5 us) and the numeric arrays are assigned as ``array.array`` (one typecode check),
+so building an answer and its marker costs ~1-2 ms instead of ~6 ms.  The values come from
+numpy float64 arrays, so the checks skipped could not fail.
 """
 from __future__ import annotations
 
+import array
 import math
 from typing import Sequence
 
@@ -77,6 +85,44 @@ def _point(a) -> Point:
     return Point(x=float(a[0]), y=float(a[1]), z=float(a[2]))
 
 
+def _unchecked(cls, arr) -> list:
+    new = cls.__new__
+    out = []
+    append = out.append
+    for x, y, z in np.asarray(arr, dtype=np.float64).reshape(-1, 3).tolist():
+        p = new(cls)
+        p._check_fields = False
+        p._x = x
+        p._y = y
+        p._z = z
+        append(p)
+    return out
+
+
+def points_from_array(arr) -> list:
+    """``geometry_msgs/Point`` list from an (n, 3) float array, without per-field checks."""
+    return _unchecked(Point, arr)
+
+
+def vectors_from_array(arr) -> list:
+    """``geometry_msgs/Vector3`` list from an (n, 3) float array, without per-field checks."""
+    return _unchecked(Vector3, arr)
+
+
+def _f64(a) -> array.array:
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).reshape(-1).tobytes())
+    return out
+
+
+def _u32(a) -> array.array:
+    out = array.array("I")
+    if out.itemsize != 4:  # pragma: no cover - every supported platform has a 4-byte unsigned int
+        return array.array("I", np.asarray(a, dtype=np.uint32).reshape(-1).tolist())
+    out.frombytes(np.ascontiguousarray(a, dtype=np.uint32).reshape(-1).tobytes())
+    return out
+
+
 def _base(stamp_ns: int, frame_id: str, model: str, coordinate_names: Sequence[str], options,
           directions: np.ndarray) -> WrenchFeasibleSet:
     m = WrenchFeasibleSet()
@@ -130,20 +176,21 @@ def wfs_message(cycle, stamp_ns: int, *, frame_id: str, model: str, options, dir
     m = _base(stamp_ns, frame_id, model, cycle.state.coordinates, options, directions)
     m.status = W.STATUS_INPUT_CLAMPED if clamped else status_code(res.status)
     m.status_text = text
-    m.coordinates = [float(v) for v in cycle.q]
+    m.coordinates = _f64(cycle.q)
     m.tolerance_reached = float(res.tol_reached)
     m.lp_count = int(res.lp_count)
     m.compute_time = float(cycle.timings.get("total", res.time_s))
     m.warm_start = bool(res.warm)
     m.hand_position = _point(cycle.state.hand)
-    m.vertices = [_point(v) for v in res.vertices]
-    m.triangles = np.asarray(res.faces, dtype=np.uint32).reshape(-1).tolist()
-    m.face_normals = [_vec3(n) for n in res.normals]
-    m.face_offsets = [float(d) for d in res.offsets]
-    m.jrf_gf = [_vec3(j) for j in res.jrf_gf]
-    m.shear_compression_ratio = [float(r) for r in res.shear_ratio]
-    m.capacities = [float(c) for c in cycle.capacities]
-    m.named_capacities = [float(cycle.named[k]) for k in m.named_directions]
+    # the generated setters would check each element again: assign the private slots directly
+    m._vertices = points_from_array(res.vertices)
+    m.triangles = _u32(res.faces)
+    m._face_normals = vectors_from_array(res.normals)
+    m.face_offsets = _f64(res.offsets)
+    m._jrf_gf = vectors_from_array(res.jrf_gf)
+    m.shear_compression_ratio = _f64(res.shear_ratio)
+    m.capacities = _f64(cycle.capacities)
+    m.named_capacities = _f64([cycle.named[k] for k in m.named_directions])
     return m
 
 
@@ -162,7 +209,7 @@ def polytope_marker(cycle, stamp_ns: int, *, frame_id: str, scale_m_per_n: float
     mk.color = ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
     pts = np.asarray(cycle.state.hand, float) + scale_m_per_n * np.asarray(res.vertices, float)
     tri = pts[np.asarray(res.faces, dtype=np.int64).reshape(-1)] if len(res.faces) else np.zeros((0, 3))
-    mk.points = [_point(p) for p in tri]
+    mk._points = points_from_array(tri)
     return mk
 
 

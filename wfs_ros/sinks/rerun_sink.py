@@ -21,9 +21,16 @@ Entities, all in the model world frame (m; forces drawn at ``scale`` m per N):
 
 Time: timeline ``stamp`` (timestamp = the JointState header stamp).  A cycle without a polytope
 clears the polytope / arrow entities so the viewer never shows a stale set as current.
+
+:class:`RerunWorker` runs a sink on its own thread, newest-only: the node hands it each
+computed cycle and never waits for rerun; a cycle still pending when the next one arrives is
+skipped (counted).  It also owns the optional unconstrained engine, so that doubled cost is
+off the answer path as well.  Network: only ``spawn`` (the viewer process it starts listens
+on port 9876) and ``serve`` open a listener; ``off`` and ``file:`` open none.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,3 +141,82 @@ class RerunSink:
         finally:
             self.rec.disconnect()
             self.rec = None
+
+
+class RerunWorker:
+    """Logs cycles to a :class:`RerunSink` on a thread of its own, newest-only (see module doc).
+
+    ``free_engine``: an optional :class:`~wfs_ros.core.engine.CapacityEngine` without GH
+    constraints whose polytope is logged beside the constrained one (computed on this thread).
+    ``on_error(exc)`` is called for an exception while logging (the thread keeps running)."""
+
+    def __init__(self, sink: RerunSink, free_engine=None, on_error=None):
+        self.sink = sink
+        self.free_engine = free_engine
+        self.on_error = on_error
+        self._cv = threading.Condition()
+        self._job = None
+        self._closed = False
+        self.submitted = 0
+        self.logged = 0
+        self.skipped = 0
+        self.errors = 0
+        self._thread = threading.Thread(target=self._run, name="wfs_rerun", daemon=True)
+        self._thread.start()
+
+    def submit(self, stamp_s: float, cycle, scale_m_per_n: float | None = None, jrf_direction=None,
+               free_options=None) -> None:
+        """Queue one cycle (replaces a pending one, which is counted as skipped).  Never blocks
+        on rerun."""
+        with self._cv:
+            if self._closed:
+                return
+            if self._job is not None:
+                self.skipped += 1
+            self._job = (float(stamp_s), cycle, scale_m_per_n, jrf_direction, free_options)
+            self.submitted += 1
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None and not self._closed:
+                    self._cv.wait()
+                job, self._job = self._job, None
+                if job is None:
+                    return  # closed and drained
+            try:
+                self._log(*job)
+                self.logged += 1
+            except Exception as exc:  # noqa: BLE001 - a sink problem never stops the node
+                self.errors += 1
+                if self.on_error is not None:
+                    try:
+                        self.on_error(exc)
+                    except Exception:  # noqa: BLE001
+                        pass
+
+    def _log(self, stamp_s, cycle, scale, jrf_direction, free_options) -> None:
+        if scale is not None:
+            self.sink.scale = float(scale)
+        if jrf_direction is not None:
+            self.sink.jrf_direction = np.asarray(jrf_direction, float).reshape(3)
+        free = None
+        if self.free_engine is not None:
+            if free_options is not None and free_options != self.free_engine.options:
+                self.free_engine.set_options(free_options)
+            free = self.free_engine.compute(cycle.q).result
+        self.sink.log_cycle(stamp_s, cycle, unconstrained=free)
+
+    @property
+    def pending(self) -> bool:
+        with self._cv:
+            return self._job is not None
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Log the pending cycle, stop the thread, close the sink (the .rrd footer is written)."""
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+        self._thread.join(timeout)
+        self.sink.close()
