@@ -170,9 +170,13 @@ class JointStatePlayer:
         sched: list[int] = []
         t_begin = time.perf_counter_ns()
         base = t_begin
+        last_stamp = None
         while not should_stop():
             stats.passes += 1
             stamp_base = self.node.get_clock().now().nanoseconds if restamp else 0
+            if restamp and last_stamp is not None:
+                # a new pass never stamps earlier than the previous pass' last message
+                stamp_base = max(stamp_base, last_stamp + int(period * (scale if scale > 0 else 1.0)) - int(stamps0[0]))
             for i, r in enumerate(records):
                 target = base + int(offsets[i] * scale)
                 _sleep_until(target, should_stop)
@@ -190,6 +194,7 @@ class JointStatePlayer:
                         t_ns = stamp_base + int(stamps0[i] * (scale if scale > 0 else 1.0))
                         m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
                         self.publisher.publish(m)
+                        last_stamp = t_ns
                 except Exception as exc:  # noqa: BLE001 - keep playing
                     stats.skipped += 1
                     self.node.get_logger().warning(f"could not publish message {i}: {exc}")
