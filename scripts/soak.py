@@ -36,7 +36,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -69,23 +68,20 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Collector:
+from wfs_ros.ros_harness import SpinningNode  # noqa: E402
+
+
+class _Collector(SpinningNode):
     """Inputs, answers and the node's diagnostics, counted in this process (own context)."""
 
     def __init__(self, domain: int):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from wfs_msgs.msg import WrenchFeasibleSet
 
-        self.rclpy = rclpy
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("wfs_soak_checker", context=self.ctx)
+        super().__init__("wfs_soak_checker", domain)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-        self.lock = threading.Lock()
         self.inputs: dict[int, float] = {}
         self.answers: dict[int, int] = {}
         self.statuses: dict[int, int] = {}
@@ -98,30 +94,17 @@ class _Collector:
         self.sub_in = self.node.create_subscription(JointState, INPUT_TOPIC, self._on_in, qos)
         self.sub_out = self.node.create_subscription(WrenchFeasibleSet, OUTPUT_TOPIC, self._on_out, qos)
         self.sub_diag = self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown
-            pass
-
-    @staticmethod
-    def _stamp(m) -> int:
-        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        self.start()
 
     def _on_in(self, m):
         with self.lock:
-            self.inputs.setdefault(self._stamp(m), time.monotonic())
+            self.inputs.setdefault(self.stamp_ns(m), time.monotonic())
 
     def _on_out(self, m):
         from wfs_ros.ros_convert import GEOMETRY_CODES
 
         now = time.monotonic()
-        s = self._stamp(m)
+        s = self.stamp_ns(m)
         with self.lock:
             self.n_answers += 1
             self.last_answer = now
@@ -140,11 +123,6 @@ class _Collector:
                     self.diag = {kv.key: kv.value for kv in st.values}
                     self.n_diag += 1
 
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(5)
 
 
 def _pct(a, p) -> float:

@@ -13,6 +13,18 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 OSIM_NAME = "MOBL_ARMS_fixed_41.osim"
 
+# Every ROS participant of the test session (this process and its children) stays on this host:
+# localhost discovery and the node's loopback-only Fast DDS profile (UDPv4 on 127.0.0.1, no shared
+# memory, whose segments outlive killed processes and break later discovery).
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
+    import tempfile
+
+    from wfs_ros.node import write_loopback_profile
+
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = write_loopback_profile(tempfile.mkdtemp(prefix="wfs_dds_"))
+
 # `import opensim` replaces LD_LIBRARY_PATH by PATH (its __init__ on Linux), which breaks every ROS
 # child process started later in the session.  Import it once here through the backend's wrapper,
 # which restores the environment; later `import opensim` / importorskip are then cache hits.

@@ -18,7 +18,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -77,21 +76,20 @@ def _stop(proc: subprocess.Popen) -> int:
     return proc.returncode
 
 
-class Checker:
+from wfs_ros.ros_harness import SpinningNode  # noqa: E402
+
+
+class Checker(SpinningNode):
     """This process's ROS side: own context (own domain), subscribers, clients, a spin thread."""
 
     def __init__(self, domain: int):
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from wfs_msgs.msg import WrenchFeasibleSet
         from wfs_msgs.srv import MaxForce
         from rcl_interfaces.srv import SetParameters
 
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("wfs_test_checker", context=self.ctx)
-        self.lock = threading.Lock()
+        super().__init__("wfs_test_checker", domain)
         self.answers: list = []
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self.sub = self.node.create_subscription(WrenchFeasibleSet, "/wfs_node/wfs", self._on, qos)
@@ -102,16 +100,7 @@ class Checker:
         self.pub = self.node.create_publisher(JointState, "/human/joint_states", qos)
         self.max_force = self.node.create_client(MaxForce, "/wfs_node/max_force")
         self.set_params = self.node.create_client(SetParameters, "/wfs_node/set_parameters")
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown
-            pass
+        self.start()
 
     def _on(self, msg):
         with self.lock:
@@ -156,11 +145,6 @@ class Checker:
         self.wait(lambda: len(self.answers_for(stamp_ns)) >= 1, what=f"answer to stamp {stamp_ns}", proc=proc)
         return self.answers_for(stamp_ns)
 
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(5)
 
 
 def _stamp(a) -> int:

@@ -161,9 +161,9 @@ class FaultyBackend(LPBackend):
         self.rng = np.random.default_rng(0)
         self._lp = None
 
-    def load(self, lp):
+    def load(self, lp, warm=True):
         self._lp = lp
-        self.real.load(lp)
+        self.real.load(lp, warm=warm)
 
     def maximize(self, c, want_basis=False):
         self.calls += 1
@@ -505,18 +505,17 @@ def test_parameter_files_are_parsed_never_executed(tmp_path):
 
 # -- a live node and a checker in this process ----------------------------------------------------
 
-class Checker:
+from wfs_ros.ros_harness import SpinningNode  # noqa: E402
+
+
+class Checker(SpinningNode):
     def __init__(self, domain: int, depth: int = 10000):
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("wfs_reliability_checker", context=self.ctx)
+        super().__init__("wfs_reliability_checker", domain)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-        self.lock = threading.Lock()
         self.answers: dict[int, list] = {}  # stamp -> [(recv time, status)]
         self.computed_times: list[float] = []
         self.diag: dict = {}
@@ -524,16 +523,7 @@ class Checker:
         self.sub = self.node.create_subscription(W, "/wfs_node/wfs", self._on, qos)
         self.sub_diag = self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.pub = self.node.create_publisher(JointState, "/human/joint_states", qos)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001
-            pass
+        self.start()
 
     def _on(self, m):
         now = time.monotonic()
@@ -572,11 +562,6 @@ class Checker:
         with self.lock:
             return dict(self.diag)
 
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(5)
 
 
 def _start(domain, tmp, *extra):

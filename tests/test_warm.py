@@ -87,3 +87,13 @@ def test_status_change_resets_warm_start(model, motion):
     good = eng.compute(motion[2]).result
     assert good.status == "ok" and not good.warm
     assert st is not None
+
+
+def test_cold_cycles_do_not_depend_on_history(model, motion):
+    """A cold cycle gives the same polytope whatever the engine computed before."""
+    a = CapacityEngine(model, WFSOptions(), warm=False)
+    b = CapacityEngine(model, WFSOptions(), warm=False)
+    for q in motion[:400:40]:
+        b.compute(q)
+    ra, rb = a.compute(motion[1500]).result, b.compute(motion[1500]).result
+    assert np.array_equal(ra.vertices, rb.vertices) and np.array_equal(ra.faces, rb.faces)

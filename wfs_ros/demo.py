@@ -32,7 +32,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -83,36 +82,24 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Collector:
+from .ros_harness import SpinningNode  # noqa: E402
+
+
+class _Collector(SpinningNode):
     """Checking subscriber: every input and every answer, with this process's receive times."""
 
     def __init__(self, domain: int):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from wfs_msgs.msg import WrenchFeasibleSet
 
-        self.rclpy = rclpy
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("wfs_demo_checker", context=self.ctx)
+        super().__init__("wfs_demo_checker", domain)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-        self.lock = threading.Lock()
         self.inputs: dict[int, float] = {}
         self.answers: list[tuple[float, object]] = []
         self.sub_in = self.node.create_subscription(JointState, INPUT_TOPIC, self._on_in, qos)
         self.sub_out = self.node.create_subscription(WrenchFeasibleSet, OUTPUT_TOPIC, self._on_out, qos)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown
-            pass
+        self.start()
 
     def _on_in(self, m):
         s = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
@@ -123,11 +110,6 @@ class _Collector:
         with self.lock:
             self.answers.append((time.monotonic(), m))
 
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(5)
 
 
 def gh_limit_vertices(msg, rows, f_max, cone: bool, comp: bool) -> tuple[np.ndarray, np.ndarray]:

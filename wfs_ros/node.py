@@ -789,9 +789,10 @@ class WFSNode(Node):
 
 
 #: Fast DDS profile that keeps a participant's listening sockets on the loopback interface:
-#: shared memory plus UDPv4 restricted to 127.0.0.1 (see :func:`dds_network_policy`).
+#: UDPv4 restricted to 127.0.0.1 (no shared memory) (see :func:`dds_network_policy`).
 LOOPBACK_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- wfs_ros: DDS on this host only.  Shared memory, and UDPv4 on the loopback interface only. -->
+<!-- wfs_ros: DDS on this host only: UDPv4 on the loopback interface only.  (No shared-memory
+     transport: its segments outlive a killed process and stale ones break later discovery.) -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>
@@ -800,16 +801,11 @@ LOOPBACK_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
       <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
       <maxInitialPeersRange>32</maxInitialPeersRange>
     </transport_descriptor>
-    <transport_descriptor>
-      <transport_id>wfs_shm</transport_id>
-      <type>SHM</type>
-    </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="wfs_loopback" is_default_profile="true">
     <rtps>
       <useBuiltinTransports>false</useBuiltinTransports>
       <userTransports>
-        <transport_id>wfs_shm</transport_id>
         <transport_id>wfs_udp_loopback</transport_id>
       </userTransports>
     </rtps>

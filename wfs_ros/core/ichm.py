@@ -207,8 +207,8 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
          gh_constrained: bool | None = None, seeds: list | None = None) -> WFSResult:
     """ICHM, cold or (with ``seeds`` from :attr:`WFSResult.bases`) warm-started."""
     t0 = time.perf_counter()
-    backend.load(lp)
     use_bases = bool(getattr(backend, "provides_basis", False))
+    backend.load(lp, warm=bool(seeds) and use_bases)
     V = _Vertices(lp, backend, use_bases)
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
     warm = bool(seeds) and use_bases

@@ -50,8 +50,10 @@ class LPBackend(abc.ABC):
     provides_basis = False
 
     @abc.abstractmethod
-    def load(self, lp) -> None:
-        """Set up (or update, keeping any warm-start data) the ICHM model of ``lp`` (LPData)."""
+    def load(self, lp, warm: bool = True) -> None:
+        """Set up the ICHM model of ``lp`` (LPData).  ``warm``: keep the previous solve's warm-start
+        data (basis, iterate); ``False`` starts from scratch, so that a cold polytope depends only
+        on the LP data, not on the solver's history (degenerate LPs have many optimal vertices)."""
 
     @abc.abstractmethod
     def maximize(self, c: np.ndarray, want_basis: bool = False) -> LPSolution:

@@ -99,9 +99,11 @@ class HighsBackend(LPBackend):
         self._shape = None
         self._idx = np.zeros(0, dtype=np.int32)
 
-    def load(self, lp) -> None:
+    def load(self, lp, warm: bool = True) -> None:
         shape = (lp.m, lp.A_eq.shape[0], lp.G.shape[0])
-        basis = self._h.getBasis() if (self._lp is not None and shape == self._shape) else None
+        if not warm:
+            self._h = _new_highs()  # no basis, no factorisation: reproducible
+        basis = self._h.getBasis() if (warm and self._lp is not None and shape == self._shape) else None
         hl = _highs_lp(np.zeros(lp.m), lp.A_eq, lp.b_eq, lp.G, lp.h, lp.lb, lp.ub)
         self._h.passModel(hl)
         if basis is not None and basis.valid:

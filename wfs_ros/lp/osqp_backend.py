@@ -66,11 +66,11 @@ class OsqpBackend(LPBackend):
         self._lp = None
         self._pattern = None
 
-    def load(self, lp) -> None:
+    def load(self, lp, warm: bool = True) -> None:
         A, lo, hi = _stack(lp.A_eq, lp.b_eq, lp.G, lp.h, lp.lb, lp.ub)
         P = sp.csc_matrix((lp.m, lp.m))
         pattern = (A.shape, A.indptr.tobytes(), A.indices.tobytes())
-        same = self._prob is not None and self._pattern == pattern
+        same = warm and self._prob is not None and self._pattern == pattern
         if same:
             # keep OSQP's factorisation structure and its warm-start iterate
             self._prob.update(Ax=A.data, l=lo, u=hi)

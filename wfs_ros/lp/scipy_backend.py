@@ -13,7 +13,7 @@ class ScipyBackend(LPBackend):
     def __init__(self):
         self._lp = None
 
-    def load(self, lp) -> None:
+    def load(self, lp, warm: bool = True) -> None:
         self._lp = lp
 
     def maximize(self, c: np.ndarray, want_basis: bool = False) -> LPSolution:
