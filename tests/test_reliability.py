@@ -574,7 +574,7 @@ def _stop(proc) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
-            return proc.wait(20)
+            return proc.wait(30)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(5)

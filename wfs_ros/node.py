@@ -804,6 +804,13 @@ LOOPBACK_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
   </transport_descriptors>
   <participant profile_name="wfs_loopback" is_default_profile="true">
     <rtps>
+      <!-- a vanished or frozen peer is dropped after 4 s (Fast DDS' default lease is 20 s) -->
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>4</sec></leaseDuration>
+          <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
       <useBuiltinTransports>false</useBuiltinTransports>
       <userTransports>
         <transport_id>wfs_udp_loopback</transport_id>
