@@ -24,16 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
-    # the loopback DDS profile for this process's own participants (set at collection time,
-    # before any participant exists) and every child process: nothing listens beyond 127.0.0.1
-    import tempfile
-
-    from wfs_ros.node import write_loopback_profile
-
-    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = write_loopback_profile(tempfile.mkdtemp(prefix="wfs_dds_"))
+# localhost discovery and the loopback DDS profile for this process and its children are set for
+# the whole session by tests/conftest.py (before any participant exists)
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config" / "wfs.yaml"
