@@ -147,6 +147,7 @@ class FaultyBackend(LPBackend):
     'garbage' (claims "optimal" with finite tensions that solve nothing)."""
 
     provides_basis = True
+    allow_pivots = False  # every LP goes through this backend, so the fault is reached
 
     def __init__(self, real, mode, after=0):
         self.real, self.mode, self.after, self.calls = real, mode, after, 0

@@ -7,16 +7,25 @@ approximation of the true set whose every face lies within ``tol`` of the true b
 ``{F : n_f . F <= support_f}`` over the same faces is an outer one.
 
 With a backend that reports simplex bases (HiGHS), each vertex keeps the bases that produced
-it.  A face is then first tested without an LP: its vertices' bases give rigorous upper
-bounds on its support (:mod:`.basis`); only faces the bounds cannot settle get an LP.
-Warm start: the previous cycle's bases (``seeds``), re-evaluated with the new matrices, give
-the initial vertices; the guarantee is the same as a cold run's.
+it, and three things follow (:mod:`.basis`, :mod:`.simplex`):
+
+* a face is first tested without an LP: the bases of its vertices (then of their neighbours)
+  give rigorous weak-duality upper bounds on its support;
+* the LP of a face the bounds cannot settle starts from the basis that bounded it best and is
+  solved by a compiled primal simplex (a few pivots); only the first LP of a cold run (which
+  needs a phase 1) and any LP the compiled simplex gives up on go to the backend;
+* warm start: the previous cycle's bases (``seeds``), re-evaluated with the new matrices, give
+  the initial vertices.
+
+The guarantee is the same in every case: inner points are primal feasible tension vectors, and
+a face is final only on a rigorous upper bound of its support (or the backend's LP value).
 """
 from __future__ import annotations
 
 import time
 
 import numpy as np
+from numba import njit
 from scipy.spatial import ConvexHull, QhullError
 
 from ..lp.base import INFEASIBLE
@@ -24,10 +33,15 @@ from .basis import BasisEvaluator, BasisSet, basis_from_status
 from .constraints import ellipse_measure, shear_ratio
 from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITERATION_CAP, OK,
                      SOLVER_FAILURE, WFSResult)
-
+from .simplex import OPTIMAL as PIVOT_OK
+from .simplex import solve_batch
 
 RING_BOUNDS = True  # faces their own vertices' bases cannot settle try their neighbours' bases
 SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
+WIDTH = 4  # bases kept per vertex
+SEED_WIDTH = 2  # of which from the previous cycle's seeds
+MAX_PIVOTS = 500  # per compiled LP; beyond it the LP goes to the backend
+_KEY = np.int64(1 << 20)  # face key: sorted vertex ids in base 2^20 (fewer than 1M points)
 
 
 def initial_directions() -> np.ndarray:
@@ -37,74 +51,86 @@ def initial_directions() -> np.ndarray:
     return np.vstack([axes, diag / np.sqrt(3.0)])
 
 
-class _Vertices:
+def _grow(a: np.ndarray, need: int, fill=0) -> np.ndarray:
+    if len(a) >= need:
+        return a
+    out = np.full((max(need, 2 * len(a)),) + a.shape[1:], fill, dtype=a.dtype)
+    out[: len(a)] = a
+    return out
+
+
+class _Store:
     """Points found so far, their tensions, their bases and the LP bookkeeping."""
 
-    def __init__(self, lp, backend, use_bases):
-        self.lp, self.backend = lp, backend
+    def __init__(self, lp, backend, use_bases: bool, pivots: bool, warm: bool):
+        self.lp, self.backend, self.warm = lp, backend, warm
         self.use_bases = use_bases
-        self.ev = BasisEvaluator(lp) if use_bases else None
-        self.points: list[np.ndarray] = []
-        self.tensions: list[np.ndarray] = []
-        self.vbases: list[list[int]] = []  # vertex -> basis ids
-        # bases as rows of arrays (basis id = row): basic indices, tension-at-upper flags, direction
-        r = self.ev.r if use_bases else 0
-        self._Bb = np.zeros((256, r), np.int64)
-        self._Bu = np.zeros((256, lp.m), bool)
-        self._Bc = np.zeros((256, 3))
-        self.nb = 0
-        self.Y: list = []  # basis id -> its dual-table row (r + m, 3), True once in _D, None = to do
-        self.lp_count = 0
+        self.pivots = pivots and use_bases
+        m = lp.m
+        self.P = np.empty((256, 3))
+        self.T = np.empty((256, m))
+        self.n = 0
+        self.scale = 1.0
+        self.lp_count = self.backend_lps = self.pivot_count = 0
         self.failure: str | None = None
         self.infeasible = False
-        self.scale = 1.0
-        self._P = np.empty((256, 3))
-        self._D = None
-        self._n_tabled = 0  # bases [0, _n_tabled) have their row of _D
+        self.loaded = False
         self.n_dropped = 0
+        if use_bases:
+            self.ev = ev = BasisEvaluator(lp)
+            r = ev.r
+            self.A = np.ascontiguousarray(ev.A_all)
+            self.row_val = np.concatenate([lp.b_eq, lp.h]).astype(float)
+            self.ke = ev.k_eq
+            self.AF = np.ascontiguousarray(lp.A_F)
+            self.Bb = np.zeros((512, r), np.int64)
+            self.Bu = np.zeros((512, m), bool)
+            self.Bc = np.zeros((512, 3))
+            self.D = np.zeros((512, r + m, 3))
+            self.nb = 0
+            self.VB = np.full((256, WIDTH), -1, np.int64)  # vertex -> basis ids
 
-    def _grow_bases(self, need: int) -> None:
-        while len(self._Bb) < need:
-            self._Bb = np.vstack([self._Bb, np.zeros_like(self._Bb)])
-            self._Bu = np.vstack([self._Bu, np.zeros_like(self._Bu)])
-            self._Bc = np.vstack([self._Bc, np.zeros_like(self._Bc)])
+    # -- storage -----------------------------------------------------------------------------
+    def _push_bases(self, basic, upper, c, D) -> np.ndarray:
+        k = len(basic)
+        need = self.nb + k
+        self.Bb, self.Bu, self.Bc, self.D = (_grow(self.Bb, need), _grow(self.Bu, need),
+                                             _grow(self.Bc, need), _grow(self.D, need))
+        ids = np.arange(self.nb, need)
+        self.Bb[ids], self.Bu[ids], self.Bc[ids], self.D[ids] = basic, upper, c, D
+        self.nb = need
+        return ids
 
-    def _push_basis(self, basis, table=None) -> int:
-        self._grow_bases(self.nb + 1)
-        i = self.nb
-        self._Bb[i], self._Bu[i], self._Bc[i] = basis.basic, basis.upper[: self.lp.m], basis.c
-        self.Y.append(table)
-        self.nb += 1
-        return i
+    def add(self, F, T, bids=None, width: int = WIDTH):
+        """Adds points (merging equal ones, attaching their bases).  Returns (vertex ids, new mask)."""
+        F = np.ascontiguousarray(F, dtype=float).reshape(-1, 3)
+        if len(F):
+            self.scale = max(self.scale, float(np.max(np.abs(F))))
+        self.P = _grow(self.P, self.n + len(F))
+        vid, new = _merge_points(self.P, self.n, F, 1e-9 * self.scale)
+        k = int(new.sum())
+        if k:
+            self.T = _grow(self.T, self.n + k)
+            self.T[self.n: self.n + k] = np.asarray(T)[new]
+            if self.use_bases:
+                self.VB = _grow(self.VB, self.n + k, fill=-1)
+            self.n += k
+        if bids is not None:
+            _attach(self.VB, vid, np.asarray(bids, np.int64), width)
+        return vid, new
 
     def basis_set(self, ids) -> BasisSet:
         ids = np.asarray(ids, dtype=np.int64)
-        return BasisSet(self._Bb[ids].copy(), self._Bu[ids].copy(), self._Bc[ids].copy())
+        return BasisSet(self.Bb[ids].copy(), self.Bu[ids].copy(), self.Bc[ids].copy())
 
-    def dual_factors(self, ids: np.ndarray) -> np.ndarray:
-        """The table of dual maps (:meth:`BasisEvaluator.dual_table`), complete for ``ids``."""
-        nb = self.nb
-        if self._D is None or len(self._D) < nb:
-            cap = max(2 * nb, 256)
-            D = np.zeros((cap, self.ev.r + self.lp.m, 3))
-            if self._D is not None:
-                D[: len(self._D)] = self._D
-            self._D = D
-        missing = [i for i in range(self._n_tabled, nb) if self.Y[i] is None]
-        if missing:
-            _, _, Ym = self.ev.evaluate(self.basis_set(missing))
-            self._D[missing] = self.ev.dual_table(Ym)
-        done = [i for i in range(self._n_tabled, nb) if self.Y[i] is not None]
-        for i in done:
-            self._D[i] = self.Y[i]
-        for i in missing:
-            self.Y[i] = True
-        self._n_tabled = nb
-        return self._D
-
-    def query(self, c):
-        """LP along c: returns (support, F, t, basis) or None on failure."""
+    # -- LPs ---------------------------------------------------------------------------------
+    def _backend_lp(self, c):
+        """One LP through the backend: (support, F, t, basis id or -1), or None on failure."""
+        if not self.loaded:
+            self.backend.load(self.lp, warm=self.warm)
+            self.loaded = True
         self.lp_count += 1
+        self.backend_lps += 1
         sol = self.backend.maximize(c, want_basis=self.use_bases)
         if not sol.ok:
             if sol.status == INFEASIBLE:
@@ -112,46 +138,63 @@ class _Vertices:
             else:
                 self.failure = f"LP {sol.status}: {sol.detail}"
             return None
-        t = sol.x
+        t = np.asarray(sol.x, float)
         F = self.lp.force(t)
+        sup, bid = float(c @ F), -1
         basis = basis_from_status(*sol.basis, c) if (self.use_bases and sol.basis is not None) else None
-        self.scale = max(self.scale, float(np.max(np.abs(F))))
-        return float(c @ F), F, t, basis
-
-    def _find(self, F) -> int:
-        n = len(self.points)
-        if not n:
-            return -1
-        d = np.abs(self._P[:n] - F).max(axis=1)
-        k = int(np.argmin(d))
-        return k if d[k] <= 1e-9 * self.scale else -1
-
-    def add(self, F, t, basis=None, Y=None) -> bool:
-        """Adds a point (or attaches the basis to an existing equal point).  True if new.
-        A basis' dual factors ``Y`` are computed later, in batches, when first needed."""
-        k = self._find(F)
-        bid = None
         if basis is not None:
-            bid = self._push_basis(basis, Y)
-        if k >= 0:
-            if bid is not None and len(self.vbases[k]) < 4:
-                self.vbases[k].append(bid)
-            return False
-        n = len(self.points)
-        if n == len(self._P):
-            self._P = np.vstack([self._P, np.empty_like(self._P)])
-        self._P[n] = F
-        self.points.append(np.asarray(F, float))
-        self.tensions.append(np.asarray(t, float))
-        self.vbases.append([] if bid is None else [bid])
-        return True
+            feas, _, Y = self.ev.evaluate(BasisSet(basis.basic[None], basis.upper[None, : self.lp.m], c[None]))
+            if feas[0]:
+                D = self.ev.dual_table(Y)
+                bid = int(self._push_bases(basis.basic[None], basis.upper[None, : self.lp.m], c[None], D)[0])
+                sup = max(sup, float(self.ev.upper_bounds(D, c[None])[0]))
+        return sup, F, t, bid
 
-    def seed(self, seeds, tol: float) -> None:
+    def solve(self, N: np.ndarray, start: np.ndarray | None):
+        """LPs along the rows of N, from the basis ids ``start`` (compiled) or via the backend.
+        Returns (support (k,), F (k, 3), t (k, m), basis ids (k,)) or None on failure."""
+        k = len(N)
+        sup, F, T = np.empty(k), np.empty((k, 3)), np.empty((k, self.lp.m))
+        bids = np.full(k, -1, np.int64)
+        todo = np.arange(k)
+        if self.pivots and start is not None and k:
+            lp = self.lp
+            feas_tol = 1e-7 * self.ev.scale
+            Tn, Bn, Un, Yn, bound, st, piv = solve_batch(
+                self.A, self.AF, lp.b_F, lp.lb, lp.ub, self.row_val, self.ke, np.ascontiguousarray(N),
+                self.Bb[start], self.Bu[start], MAX_PIVOTS, feas_tol)
+            self.pivot_count += int(piv.sum())
+            self.lp_count += k
+            ok = st == PIVOT_OK
+            if ok.any():
+                res = 1e-9 * self.ev.scale
+                if self.ke:
+                    ok &= np.max(np.abs(Tn @ lp.A_eq.T - lp.b_eq), axis=1) <= res
+                if lp.G.size:
+                    ok &= np.max(Tn @ lp.G.T - lp.h, axis=1) <= res
+            i = np.flatnonzero(ok)
+            if len(i):
+                F[i] = Tn[i] @ lp.A_F.T + lp.b_F
+                T[i] = Tn[i]
+                sup[i] = np.maximum(bound[i], np.einsum("ij,ij->i", N[i], F[i]))
+                bids[i] = self._push_bases(Bn[i], Un[i], N[i], self.ev.dual_table(Yn[i]))
+            todo = np.flatnonzero(~ok)
+        for i in todo:
+            r = self._backend_lp(N[i])
+            if r is None:
+                return None
+            sup[i], F[i], T[i], bids[i] = r
+        return sup, F, T, bids
+
+    # -- warm start --------------------------------------------------------------------------
+    def seed(self, seeds: BasisSet, tol: float) -> None:
         """Re-evaluates previous bases with the current matrices; their primal points seed the hull.
 
         A seed is kept only if it is still primal feasible and, by its own dual bound, within
         ``tol`` of the true support along the direction that produced it: points that drifted
-        inside would only add small faces (the hull would grow from cycle to cycle)."""
+        inside would only add small faces (the hull would grow from cycle to cycle).  Bases no
+        longer primal feasible are dropped, not re-solved: the faces over the gap they leave get
+        their LPs in the main loop (measured: fewer LPs than re-solving each one)."""
         feas, T, Y = self.ev.evaluate(seeds)
         ok = np.flatnonzero(feas)
         if len(ok):
@@ -161,41 +204,122 @@ class _Vertices:
             gap = self.ev.upper_bounds(D, C) - np.einsum("ij,ij->i", C, F)
             near = gap <= SEED_GAP * tol
             ok, F, D = ok[near], F[near], D[near]
-        if len(ok):
-            self.scale = max(self.scale, float(np.max(np.abs(F))))
-            _, first, inverse = np.unique(np.round(F / (1e-9 * self.scale)), axis=0,
-                                          return_index=True, return_inverse=True)
-            inverse = inverse.reshape(-1)
-            base = len(self.points)
-            order = np.argsort(first)  # keep the seeds' order
-            slot = np.empty(len(first), dtype=np.int64)
-            slot[order] = base + np.arange(len(first))
-            need = base + len(first)
-            while len(self._P) < need:
-                self._P = np.vstack([self._P, np.empty_like(self._P)])
-            pick = first[order]
-            self._P[base:need] = F[pick]
-            self.points.extend(F[pick])
-            self.tensions.extend(T[ok[pick]])
-            self.vbases.extend([] for _ in range(len(pick)))
-            # attach at most two bases per vertex, in the seeds' order
-            vert = slot[inverse]
-            srt = np.argsort(vert, kind="stable")
-            vs = vert[srt]
-            rank = np.arange(len(vs)) - np.searchsorted(vs, vs)  # position within its vertex group
-            keep = np.sort(srt[rank < 2])
-            ids = self.nb + np.arange(len(keep))
-            self._grow_bases(self.nb + len(keep))
-            src = ok[keep]
-            self._Bb[ids], self._Bu[ids], self._Bc[ids] = seeds.basic[src], seeds.upper[src], seeds.c[src]
-            self.nb += len(keep)
-            self.Y.extend(D[keep])
-            vb = self.vbases
-            for v, i in zip(vert[keep].tolist(), ids.tolist()):
-                vb[v].append(i)
-        # Bases no longer primal feasible are dropped, not re-solved: the faces over the gap they
-        # leave get their LPs in the main loop (measured: fewer LPs than re-solving each one).
+            bids = self._push_bases(seeds.basic[ok], seeds.upper[ok], seeds.c[ok], D)
+            self.add(F, T[ok], bids, width=SEED_WIDTH)
         self.n_dropped = int(len(seeds) - len(ok))
+
+
+@njit(cache=True, nogil=True)
+def _merge_points(P, n, F, tol):  # pragma: no cover - compiled
+    """Vertex id of each row of F: an equal point's (within tol, max norm) or a new one appended
+    to P after the n existing ones (P has room)."""
+    k = F.shape[0]
+    vid = np.empty(k, np.int64)
+    new = np.zeros(k, np.bool_)
+    cnt = n
+    for i in range(k):
+        found = -1
+        for j in range(cnt):
+            if (abs(P[j, 0] - F[i, 0]) <= tol and abs(P[j, 1] - F[i, 1]) <= tol
+                    and abs(P[j, 2] - F[i, 2]) <= tol):
+                found = j
+                break
+        if found < 0:
+            P[cnt, 0], P[cnt, 1], P[cnt, 2] = F[i, 0], F[i, 1], F[i, 2]
+            found = cnt
+            new[i] = True
+            cnt += 1
+        vid[i] = found
+    return vid, new
+
+
+@njit(cache=True, nogil=True)
+def _attach(VB, vid, bids, width):  # pragma: no cover - compiled
+    for i in range(vid.shape[0]):
+        b = bids[i]
+        if b < 0:
+            continue
+        row = VB[vid[i]]
+        for s in range(width):
+            if row[s] < 0:
+                row[s] = b
+                break
+
+
+@njit(cache=True, nogil=True)
+def _pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb):  # pragma: no cover - compiled
+    """Weak-duality bound of max n . F from basis k's dual table (see BasisEvaluator.dual_table)."""
+    r = y.shape[0]
+    m = lb.shape[0]
+    for i in range(r):
+        y[i] = D[k, i, 0] * n0 + D[k, i, 1] * n1 + D[k, i, 2] * n2
+    for j in range(m):
+        rb[j] = D[k, r + j, 0] * n0 + D[k, r + j, 1] * n1 + D[k, r + j, 2] * n2
+    for i in range(ke, r):  # inequality duals must be >= 0: clip and correct the reduced costs
+        v = y[i]
+        if v < 0.0:
+            for j in range(m):
+                rb[j] += v * A[i, j]
+            y[i] = 0.0
+    tot = bF[0] * n0 + bF[1] * n1 + bF[2] * n2
+    for j in range(m):
+        a = rb[j] * lb[j]
+        b = rb[j] * ub[j]
+        tot += a if a > b else b
+    for i in range(r):
+        tot += y[i] * row_val[i]
+    return tot
+
+
+@njit(cache=True, nogil=True)
+def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, inc_face, ring):  # pragma: no cover
+    """Per face: the smallest basis bound of its support over its vertices' bases and, if that
+    does not reach ``thr``, over the bases of its 1-ring; and the basis id giving it."""
+    R = faces.shape[0]
+    r = D.shape[1] - lb.shape[0]
+    y = np.empty(r)
+    rb = np.empty(lb.shape[0])
+    out = np.full(R, np.inf)
+    best = np.full(R, -1, np.int64)
+    nv = VB.shape[0]
+    stamp = np.full(nv, -1, np.int64)
+    W = VB.shape[1]
+    for p in range(R):
+        f = faces[p]
+        n0, n1, n2 = N[p, 0], N[p, 1], N[p, 2]
+        u, bi = np.inf, -1
+        for a in range(3):
+            v = S[f, a]
+            stamp[v] = p
+            for s in range(W):
+                k = VB[v, s]
+                if k < 0:
+                    break
+                val = _pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
+                if val < u:
+                    u, bi = val, k
+        if ring and u > thr[p]:
+            for a in range(3):
+                v0 = S[f, a]
+                for q in range(inc_ptr[v0], inc_ptr[v0 + 1]):
+                    g = inc_face[q]
+                    for c in range(3):
+                        v = S[g, c]
+                        if stamp[v] == p:
+                            continue
+                        stamp[v] = p
+                        for s in range(W):
+                            k = VB[v, s]
+                            if k < 0:
+                                break
+                            val = _pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
+                            if val < u:
+                                u, bi = val, k
+                if u <= thr[p]:
+                    break
+        out[p] = u
+        best[p] = bi
+    return out, best
 
 
 def _empty(status, lp_count, t0, tol, detail="", warm=False) -> WFSResult:
@@ -203,156 +327,173 @@ def _empty(status, lp_count, t0, tol, detail="", warm=False) -> WFSResult:
                      detail=detail, warm=warm)
 
 
+def _keys(S: np.ndarray) -> np.ndarray:
+    s = np.sort(S, axis=1).astype(np.int64)
+    return (s[:, 0] * _KEY + s[:, 1]) * _KEY + s[:, 2]
+
+
+def _lookup(keys_sorted: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """Index into keys_sorted of each key, -1 where absent."""
+    if not len(keys_sorted):
+        return np.full(len(keys), -1, np.int64)
+    i = np.minimum(np.searchsorted(keys_sorted, keys), len(keys_sorted) - 1)
+    return np.where(keys_sorted[i] == keys, i, -1)
+
+
+def _hull(points: np.ndarray) -> ConvexHull:
+    """Incremental qhull of the points; near-degenerate inputs (thin sets with many coplanar
+    points) retry with wide merges allowed."""
+    try:
+        return ConvexHull(points, incremental=True)
+    except QhullError:
+        return ConvexHull(points, incremental=True, qhull_options="Qt Q12")
+
+
+def _add_points(hull: ConvexHull, points: np.ndarray) -> ConvexHull:
+    """Adds the points after the hull's own to it, or rebuilds it from all of them when qhull's
+    incremental update fails on a precision error."""
+    try:
+        hull.add_points(points[hull.points.shape[0]:])
+        return hull
+    except QhullError:
+        hull.close()
+        return _hull(points)
+
+
+def _full_rank(V: _Store) -> bool:
+    pts = V.P[: V.n]
+    return len(pts) >= 4 and np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) >= 3
+
+
 def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
-         gh_constrained: bool | None = None, seeds: list | None = None) -> WFSResult:
+         gh_constrained: bool | None = None, seeds: BasisSet | None = None) -> WFSResult:
     """ICHM, cold or (with ``seeds`` from :attr:`WFSResult.bases`) warm-started."""
     t0 = time.perf_counter()
     use_bases = bool(getattr(backend, "provides_basis", False))
-    backend.load(lp, warm=bool(seeds) and use_bases)
-    V = _Vertices(lp, backend, use_bases)
+    warm = seeds is not None and len(seeds) > 0 and use_bases
+    V = _Store(lp, backend, use_bases, pivots=getattr(backend, "allow_pivots", True), warm=warm)
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
-    warm = bool(seeds) and use_bases
     if warm:
         V.seed(seeds, tol)
-    pts = np.asarray(V.points)
-    if not warm or len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) < 3:
-        for c in initial_directions():
-            r = V.query(c)
-            if r is None:
-                break
-            V.add(r[1], r[2], r[3])
+    if not warm or not _full_rank(V):
+        D0 = initial_directions()
+        first = V.solve(D0[:1], None)  # phase 1 by the backend
+        if first is not None and V.use_bases and first[3][0] >= 0:
+            rest = V.solve(D0[1:], np.full(len(D0) - 1, first[3][0]))
+        elif first is not None:
+            rest = V.solve(D0[1:], None)
+        else:
+            rest = None
+        for r in (first, rest):
+            if r is not None:
+                V.add(r[1], r[2], r[3] if use_bases else None)
     if V.infeasible:
         return _empty(GH_INFEASIBLE if gh else R_INFEASIBLE, V.lp_count, t0, tol,
                       "no muscle tensions satisfy " + ("the GH constraints" if gh else "equilibrium and bounds"))
     if V.failure:
         return _empty(SOLVER_FAILURE, V.lp_count, t0, tol, V.failure)
-    pts = np.asarray(V.points)
-    if len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) < 3:
+    if not _full_rank(V):
         res = _empty(DEGENERATE, V.lp_count, t0, tol, "feasible forces span fewer than 3 dimensions")
-        res.vertices, res.tensions = pts, np.asarray(V.tensions)
+        res.vertices, res.tensions = V.P[: V.n].copy(), V.T[: V.n].copy()
         return res
     try:
-        hull = ConvexHull(pts, incremental=True)
+        hull = _hull(V.P[: V.n])
     except QhullError as exc:
         return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0])
 
-    final: dict[tuple, float] = {}  # face (sorted vertex ids) -> upper bound of its support
-    by_normal: dict[tuple, tuple] = {}  # rounded normal -> LP result
+    fkeys, fsup = np.zeros(0, np.int64), np.zeros(0)  # final faces (sorted keys) and support bounds
+    memo: dict[bytes, float] = {}  # rounded normal -> support found by its LP
     status = OK
     n_certified = 0
-    stale, rebuilds = False, 0
+    rebuilds = 0
+    lb_, ub_ = lp.lb, lp.ub
     while True:
-        keys = list(map(tuple, np.sort(hull.simplices, axis=1).tolist()))
-        todo = [i for i, k in enumerate(keys) if k not in final]
-        if not todo:
+        S = hull.simplices
+        keys = _keys(S)
+        todo = np.flatnonzero(_lookup(fkeys, keys) < 0)
+        if not len(todo):
             break
         eqs = hull.equations[todo]
-        normals, offsets = eqs[:, :3], -eqs[:, 3]
+        normals, offsets = np.ascontiguousarray(eqs[:, :3]), -eqs[:, 3]
+        new_keys, new_sup = [], []
+        start = None
         if use_bases:
-            ub = _face_bounds(V, hull.simplices[todo], normals)
+            order = np.argsort(S.ravel(), kind="stable")
+            inc_ptr = np.searchsorted(S.ravel()[order], np.arange(V.n + 1))
+            inc_face = order // 3
+            ub, best = _face_bounds(S, todo, normals, offsets + tol, V.VB[: V.n], V.D, lb_, ub_,
+                                    V.row_val, V.A, lp.b_F, V.ke, inc_ptr, inc_face, RING_BOUNDS)
             settled = ub - offsets <= tol
-            if RING_BOUNDS and not settled.all():
-                # second chance: the bases of the faces' neighbouring vertices (1-ring)
-                rest = np.flatnonzero(~settled)
-                ub[rest] = np.minimum(ub[rest], _ring_bounds(V, hull.simplices, np.asarray(todo)[rest],
-                                                             normals[rest]))
-                settled = ub - offsets <= tol
-            for i, u in zip(np.asarray(todo)[settled], ub[settled]):
-                final[keys[i]] = float(u)
+            new_keys.append(keys[todo[settled]])
+            new_sup.append(ub[settled])
             n_certified += int(settled.sum())
-            todo = list(np.asarray(todo)[~settled])
-            normals, offsets = normals[~settled], offsets[~settled]
-        added = False
-        for i, n, d in zip(todo, normals, offsets):
-            nkey = tuple(np.round(n, 9))
-            r = by_normal.get(nkey)
-            if r is None:
-                if V.lp_count >= max_lps:
-                    status = ITERATION_CAP
-                    break
-                r = V.query(n)
+            todo, normals, offsets, start = todo[~settled], normals[~settled], offsets[~settled], best[~settled]
+        added = stale = False
+        if len(todo):
+            rn = np.round(normals, 9)
+            _, first, inv = np.unique(rn, axis=0, return_index=True, return_inverse=True)
+            inv = inv.reshape(-1)
+            # one LP per distinct normal, and none for a normal already solved in this run
+            known = np.array([memo.get(rn[i].tobytes(), np.nan) for i in first])
+            ask = np.flatnonzero(np.isnan(known))
+            if V.lp_count + len(ask) > max_lps:
+                status = ITERATION_CAP
+                break
+            sup_u = known.copy()
+            new_u = np.zeros(len(first), bool)
+            if len(ask):
+                st = start[first[ask]] if start is not None else None
+                if st is not None and np.any(st < 0):
+                    st = None if not V.nb else np.where(st < 0, 0, st)
+                r = V.solve(normals[first[ask]], st)
                 if r is None:
                     return _empty(SOLVER_FAILURE if V.failure else R_INFEASIBLE, V.lp_count, t0, tol,
                                   V.failure or "LP became infeasible", warm)
-                by_normal[nkey] = r
-                new = V.add(r[1], r[2], r[3])
-            else:
-                new = False
-            s = r[0]
-            if s - d <= tol:
-                final[keys[i]] = s
-            elif new:
-                added = True
-            else:
-                stale = True  # a known point lies beyond this face: qhull dropped it
-        if status == ITERATION_CAP:
-            break
+                sup, F, T, bids = r
+                _, new = V.add(F, T, bids if use_bases else None)
+                sup_u[ask], new_u[ask] = sup, new
+                for i, v in zip(first[ask].tolist(), sup.tolist()):
+                    memo[rn[i].tobytes()] = v
+            s = sup_u[inv]
+            fin = s - offsets <= tol
+            new_keys.append(keys[todo[fin]])
+            new_sup.append(s[fin])
+            added = bool(new_u.any())
+            stale = bool(np.any(~fin & ~new_u[inv]))  # a known point lies beyond a face: qhull dropped it
+        ak = np.concatenate([fkeys] + new_keys)
+        asup = np.concatenate([fsup] + new_sup)
+        o = np.argsort(ak, kind="stable")
+        fkeys, fsup = ak[o], asup[o]
         if not added:
             if not stale or rebuilds >= 3:
                 break
             # rebuild the hull from all points (incremental qhull can skip near-coplanar points)
             rebuilds += 1
             hull.close()
-            hull = ConvexHull(np.asarray(V.points), incremental=True)
-            final = {}
-            stale = False
+            try:
+                hull = _hull(V.P[: V.n])
+            except QhullError as exc:
+                return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
+            fkeys, fsup = np.zeros(0, np.int64), np.zeros(0)
             continue
-        hull.add_points(np.asarray(V.points[hull.points.shape[0]:]))
+        try:
+            hull = _add_points(hull, V.P[: V.n])
+        except QhullError as exc:
+            return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
     hull.close()
-    res = finish(lp, hull, final, V, status, t0, tol, options, warm=warm)
-    res.detail = f"{n_certified} faces certified by basis bounds" if use_bases else ""
+    idx = _lookup(fkeys, _keys(hull.simplices))
+    support = np.full(len(idx), np.nan)
+    support[idx >= 0] = fsup[idx[idx >= 0]]
+    res = finish(lp, hull, support, V, status, t0, tol, options, warm=warm)
+    if use_bases:
+        res.detail = (f"{n_certified} faces certified by basis bounds; {V.lp_count} LPs "
+                      f"({V.backend_lps} by {getattr(backend, 'name', 'the backend')}, "
+                      f"{V.lp_count - V.backend_lps} by compiled pivots: {V.pivot_count})")
     return res
 
 
-def _face_bounds(V: _Vertices, simplices: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Smallest basis bound of each face's support over the bases of its three vertices."""
-    nv = len(V.vbases)
-    width = max((len(b) for b in V.vbases), default=0)
-    ub = np.full(len(simplices), np.inf)
-    if width == 0:
-        return ub
-    table = np.full((nv, width), -1, dtype=np.int64)
-    for v, ids in enumerate(V.vbases):
-        table[v, : len(ids)] = ids
-    cand = table[simplices].reshape(len(simplices), -1)  # (f, 3 * width)
-    pf, slot = np.nonzero(cand >= 0)
-    if len(pf) == 0:
-        return ub
-    ids = cand[pf, slot]
-    vals = V.ev.upper_bounds(V.dual_factors(ids), normals[pf], ids)
-    np.minimum.at(ub, pf, vals)
-    return ub
-
-
-def _ring_bounds(V: _Vertices, simplices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Like :func:`_face_bounds` over the bases of every vertex sharing a face with the face's
-    vertices."""
-    own = simplices[faces]  # (R, 3)
-    # vertex -> incident faces (CSR over the flattened triangles)
-    flat = simplices.ravel()
-    order = np.argsort(flat, kind="stable")
-    starts = np.searchsorted(flat[order], np.arange(len(V.vbases) + 1))
-    inc_of = order // 3
-    pf, ids = [], []
-    vb = V.vbases
-    for f, face in enumerate(own.tolist()):
-        near = set(simplices[np.concatenate([inc_of[starts[v]:starts[v + 1]] for v in face])].ravel().tolist())
-        for v in near:
-            for bid in vb[v]:
-                pf.append(f)
-                ids.append(bid)
-    ub = np.full(len(faces), np.inf)
-    if not pf:
-        return ub
-    pf, ids = np.asarray(pf), np.asarray(ids)
-    vals = V.ev.upper_bounds(V.dual_factors(ids), normals[pf], ids)
-    np.minimum.at(ub, pf, vals)
-    return ub
-
-
-def finish(lp, hull, final, V, status, t0, tol, options=None, warm=False) -> WFSResult:
-    pts = np.asarray(V.points)
-    tens = np.asarray(V.tensions)
+def finish(lp, hull, support, V: _Store, status, t0, tol, options=None, warm=False) -> WFSResult:
+    pts, tens = V.P[: V.n], V.T[: V.n]
     vid = hull.vertices
     remap = -np.ones(len(pts), dtype=np.int64)
     remap[vid] = np.arange(len(vid))
@@ -363,14 +504,13 @@ def finish(lp, hull, final, V, status, t0, tol, options=None, warm=False) -> WFS
     flip = np.einsum("ij,ij->i", np.cross(p1 - p0, p2 - p0), normals) < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
     offsets = -hull.equations[:, 3].copy()
-    support = np.array([final.get(k, np.nan) for k in map(tuple, np.sort(hull.simplices, axis=1).tolist())])
     gaps = support - offsets
     if np.all(np.isfinite(gaps)):
         tol_reached = float(max(0.0, np.max(gaps)))
     else:
         tol_reached = float("inf")
         status = ITERATION_CAP
-    Vx, T = pts[vid], tens[vid]
+    Vx, T = pts[vid].copy(), tens[vid].copy()
     jw = lp.jrf_world(T)
     jg = jw @ lp.R_0_GF
     ra = (options.ratio_cc, options.ratio_ap) if options is not None else (0.5, 0.3)
@@ -381,5 +521,6 @@ def finish(lp, hull, final, V, status, t0, tol, options=None, warm=False) -> WFS
         time_s=time.perf_counter() - t0, warm=warm, options=options, lp=lp,
     )
     if V.use_bases:
-        res.bases = V.basis_set([b for v in vid for b in V.vbases[v]])
+        b = V.VB[vid].ravel()
+        res.bases = V.basis_set(b[b >= 0])
     return res

@@ -48,6 +48,10 @@ class LPBackend(abc.ABC):
     #: True if maximize(c, want_basis=True) returns the optimal basis as
     #: (column statuses, row statuses) with HiGHS' codes 0 lower, 1 basic, 2 upper.
     provides_basis = False
+    #: With bases, the ICHM re-solves most LPs itself by compiled simplex pivots from a vertex'
+    #: basis (:mod:`wfs_ros.core.simplex`) and calls the backend only for phase 1 and fallbacks.
+    #: False routes every LP through the backend (e.g. to test its failure handling).
+    allow_pivots = True
 
     @abc.abstractmethod
     def load(self, lp, warm: bool = True) -> None:
