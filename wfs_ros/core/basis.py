@@ -41,6 +41,8 @@ class BasisSet:
     basic: np.ndarray  # (K, r) int64 indices into z = [t; s]
     upper: np.ndarray  # (K, m) bool: non-basic tension at its upper bound
     c: np.ndarray  # (K, 3) the directions whose LPs produced them
+    vertex: np.ndarray | None = None  # (K,) the result vertex each basis belongs to (warm start)
+    faces: np.ndarray | None = None  # (f, 3) that result's triangles, counter-clockwise from outside
 
     def __len__(self) -> int:
         return len(self.basic)

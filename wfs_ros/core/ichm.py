@@ -26,11 +26,12 @@ import time
 
 import numpy as np
 from numba import njit
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import QhullError
 
 from ..lp.base import INFEASIBLE
 from .basis import BasisEvaluator, BasisSet, basis_from_status
 from .constraints import ellipse_measure, shear_ratio
+from .hull import Hull, remove_vertices
 from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITERATION_CAP, OK,
                      SOLVER_FAILURE, WFSResult)
 from .simplex import OPTIMAL as PIVOT_OK
@@ -40,6 +41,7 @@ RING_BOUNDS = True  # faces their own vertices' bases cannot settle try their ne
 SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
 WIDTH = 4  # bases kept per vertex
 SEED_WIDTH = 2  # of which from the previous cycle's seeds
+MAX_LOST = 0.1  # warm start keeps the previous triangulation unless more vertices than this lost
 MAX_PIVOTS = 500  # per compiled LP; beyond it the LP goes to the backend
 _KEY = np.int64(1 << 20)  # face key: sorted vertex ids in base 2^20 (fewer than 1M points)
 
@@ -90,6 +92,10 @@ class _Store:
             self.nb = 0
             self.VB = np.full((256, WIDTH), -1, np.int64)  # vertex -> basis ids
 
+    def eps(self) -> float:
+        """Points closer than this (N) are one; a point this close beyond a face is on it."""
+        return max(1e-9, float(getattr(self.backend, "accuracy", 1e-9))) * self.scale
+
     # -- storage -----------------------------------------------------------------------------
     def _push_bases(self, basic, upper, c, D) -> np.ndarray:
         k = len(basic)
@@ -107,7 +113,7 @@ class _Store:
         if len(F):
             self.scale = max(self.scale, float(np.max(np.abs(F))))
         self.P = _grow(self.P, self.n + len(F))
-        vid, new = _merge_points(self.P, self.n, F, 1e-9 * self.scale)
+        vid, new = _merge_points(self.P, self.n, F, self.eps())
         k = int(new.sum())
         if k:
             self.T = _grow(self.T, self.n + k)
@@ -187,16 +193,19 @@ class _Store:
         return sup, F, T, bids
 
     # -- warm start --------------------------------------------------------------------------
-    def seed(self, seeds: BasisSet, tol: float) -> None:
+    def seed(self, seeds: BasisSet, tol: float) -> "Hull | None":
         """Re-evaluates previous bases with the current matrices; their primal points seed the hull.
 
         A seed is kept only if it is still primal feasible and, by its own dual bound, within
         ``tol`` of the true support along the direction that produced it: points that drifted
-        inside would only add small faces (the hull would grow from cycle to cycle).  Bases no
-        longer primal feasible are dropped, not re-solved: the faces over the gap they leave get
-        their LPs in the main loop (measured: fewer LPs than re-solving each one)."""
+        inside would only add small faces (the hull would grow from cycle to cycle).  A previous
+        vertex none of whose bases is kept is re-solved along its first basis' direction by
+        compiled pivots from the kept basis best along it.  When every previous vertex has its
+        new point, the previous triangulation over them is reused if it is still convex (the
+        returned :class:`Hull`, with any further seed points inserted); None otherwise."""
         feas, T, Y = self.ev.evaluate(seeds)
         ok = np.flatnonzero(feas)
+        F = np.zeros((0, 3))
         if len(ok):
             C = seeds.c[ok]
             F = T[ok] @ self.lp.A_F.T + self.lp.b_F
@@ -204,9 +213,48 @@ class _Store:
             gap = self.ev.upper_bounds(D, C) - np.einsum("ij,ij->i", C, F)
             near = gap <= SEED_GAP * tol
             ok, F, D = ok[near], F[near], D[near]
-            bids = self._push_bases(seeds.basic[ok], seeds.upper[ok], seeds.c[ok], D)
-            self.add(F, T[ok], bids, width=SEED_WIDTH)
         self.n_dropped = int(len(seeds) - len(ok))
+        if not len(ok):
+            return None
+        bids = self._push_bases(seeds.basic[ok], seeds.upper[ok], seeds.c[ok], D)
+        vid, _ = self.add(F, T[ok], bids, width=SEED_WIDTH)
+        if seeds.vertex is None or seeds.faces is None or not len(seeds.faces):
+            return None
+        nprev = int(seeds.vertex.max()) + 1
+        where = np.full(nprev, -1, np.int64)  # previous vertex -> its new point
+        where[seeds.vertex[ok][::-1]] = vid[::-1]  # the first kept seed of each vertex wins
+        lost = np.flatnonzero(where < 0)
+        if len(lost) > MAX_LOST * nprev:
+            return None  # the polytope changed too much: a fresh hull is cheaper than repairs
+        if len(lost) and self.pivots:
+            first = np.full(nprev, -1, np.int64)
+            first[seeds.vertex[::-1]] = np.arange(len(seeds))[::-1]
+            C = seeds.c[first[lost]]
+            start = bids[np.argmax(C @ F.T, axis=1)]  # the kept basis whose point is best along c
+            r = self.solve(np.ascontiguousarray(C), start)
+            if r is None:
+                return None
+            lvid, _ = self.add(r[1], r[2], r[3])
+            where[lost] = lvid
+        # previous vertices that now share a point keep the first; those without a point leave
+        # the triangulation (their stars become fans over their links)
+        order = np.argsort(where, kind="stable")
+        dup = np.zeros(nprev, bool)
+        dup[order[1:]] = (where[order[1:]] == where[order[:-1]]) & (where[order[1:]] >= 0)
+        gone = np.flatnonzero((where < 0) | dup)
+        tri = seeds.faces
+        if len(gone):
+            tri = remove_vertices(tri, gone)
+            if tri is None:
+                return None
+        eps = self.eps()
+        hull = Hull.from_triangles(self.P[: self.n], where[tri], eps)
+        if hull is None:
+            return None
+        extra = np.setdiff1d(np.arange(self.n), where[tri])
+        if len(extra) and not hull.insert(self.P[: self.n], extra, eps)[0]:
+            return None
+        return hull
 
 
 @njit(cache=True, nogil=True)
@@ -327,39 +375,6 @@ def _empty(status, lp_count, t0, tol, detail="", warm=False) -> WFSResult:
                      detail=detail, warm=warm)
 
 
-def _keys(S: np.ndarray) -> np.ndarray:
-    s = np.sort(S, axis=1).astype(np.int64)
-    return (s[:, 0] * _KEY + s[:, 1]) * _KEY + s[:, 2]
-
-
-def _lookup(keys_sorted: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """Index into keys_sorted of each key, -1 where absent."""
-    if not len(keys_sorted):
-        return np.full(len(keys), -1, np.int64)
-    i = np.minimum(np.searchsorted(keys_sorted, keys), len(keys_sorted) - 1)
-    return np.where(keys_sorted[i] == keys, i, -1)
-
-
-def _hull(points: np.ndarray) -> ConvexHull:
-    """Incremental qhull of the points; near-degenerate inputs (thin sets with many coplanar
-    points) retry with wide merges allowed."""
-    try:
-        return ConvexHull(points, incremental=True)
-    except QhullError:
-        return ConvexHull(points, incremental=True, qhull_options="Qt Q12")
-
-
-def _add_points(hull: ConvexHull, points: np.ndarray) -> ConvexHull:
-    """Adds the points after the hull's own to it, or rebuilds it from all of them when qhull's
-    incremental update fails on a precision error."""
-    try:
-        hull.add_points(points[hull.points.shape[0]:])
-        return hull
-    except QhullError:
-        hull.close()
-        return _hull(points)
-
-
 def _full_rank(V: _Store) -> bool:
     pts = V.P[: V.n]
     return len(pts) >= 4 and np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6 * V.scale) >= 3
@@ -373,12 +388,12 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     warm = seeds is not None and len(seeds) > 0 and use_bases
     V = _Store(lp, backend, use_bases, pivots=getattr(backend, "allow_pivots", True), warm=warm)
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
-    if warm:
-        V.seed(seeds, tol)
-    if not warm or not _full_rank(V):
+    H = V.seed(seeds, tol) if warm else None
+    kept = H is not None
+    if V.failure is None and not V.infeasible and (not warm or not _full_rank(V)):
         D0 = initial_directions()
         first = V.solve(D0[:1], None)  # phase 1 by the backend
-        if first is not None and V.use_bases and first[3][0] >= 0:
+        if first is not None and use_bases and first[3][0] >= 0:
             rest = V.solve(D0[1:], np.full(len(D0) - 1, first[3][0]))
         elif first is not None:
             rest = V.solve(D0[1:], None)
@@ -387,6 +402,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
         for r in (first, rest):
             if r is not None:
                 V.add(r[1], r[2], r[3] if use_bases else None)
+        H = None
     if V.infeasible:
         return _empty(GH_INFEASIBLE if gh else R_INFEASIBLE, V.lp_count, t0, tol,
                       "no muscle tensions satisfy " + ("the GH constraints" if gh else "equilibrium and bounds"))
@@ -397,37 +413,37 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
         res.vertices, res.tensions = V.P[: V.n].copy(), V.T[: V.n].copy()
         return res
     try:
-        hull = _hull(V.P[: V.n])
+        if H is None:
+            H = Hull.from_qhull(V.P[: V.n])
     except QhullError as exc:
         return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0])
 
-    fkeys, fsup = np.zeros(0, np.int64), np.zeros(0)  # final faces (sorted keys) and support bounds
     memo: dict[bytes, float] = {}  # rounded normal -> support found by its LP
     status = OK
     n_certified = 0
     rebuilds = 0
-    lb_, ub_ = lp.lb, lp.ub
     while True:
-        S = hull.simplices
-        keys = _keys(S)
-        todo = np.flatnonzero(_lookup(fkeys, keys) < 0)
+        nf = H.nf
+        todo = np.flatnonzero(H.alive[:nf] & ~H.final[:nf])
         if not len(todo):
             break
-        eqs = hull.equations[todo]
-        normals, offsets = np.ascontiguousarray(eqs[:, :3]), -eqs[:, 3]
-        new_keys, new_sup = [], []
+        normals, offsets = np.ascontiguousarray(H.N[todo]), H.d[todo]
         start = None
         if use_bases:
-            order = np.argsort(S.ravel(), kind="stable")
-            inc_ptr = np.searchsorted(S.ravel()[order], np.arange(V.n + 1))
-            inc_face = order // 3
-            ub, best = _face_bounds(S, todo, normals, offsets + tol, V.VB[: V.n], V.D, lb_, ub_,
+            live = H.faces()
+            S = H.F[:nf]
+            flat = S[live].ravel()
+            order = np.argsort(flat, kind="stable")
+            inc_ptr = np.searchsorted(flat[order], np.arange(V.n + 1))
+            inc_face = live[order // 3]
+            ub, best = _face_bounds(S, todo, normals, offsets + tol, V.VB[: V.n], V.D, lp.lb, lp.ub,
                                     V.row_val, V.A, lp.b_F, V.ke, inc_ptr, inc_face, RING_BOUNDS)
             settled = ub - offsets <= tol
-            new_keys.append(keys[todo[settled]])
-            new_sup.append(ub[settled])
+            H.final[todo[settled]] = True
+            H.sup[todo[settled]] = ub[settled]
             n_certified += int(settled.sum())
-            todo, normals, offsets, start = todo[~settled], normals[~settled], offsets[~settled], best[~settled]
+            keep = ~settled
+            todo, normals, offsets, start = todo[keep], normals[keep], offsets[keep], best[keep]
         added = stale = False
         if len(todo):
             rn = np.round(normals, 9)
@@ -439,8 +455,8 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
             if V.lp_count + len(ask) > max_lps:
                 status = ITERATION_CAP
                 break
-            sup_u = known.copy()
-            new_u = np.zeros(len(first), bool)
+            sup_u = known
+            new_ids = np.zeros(0, np.int64)
             if len(ask):
                 st = start[first[ask]] if start is not None else None
                 if st is not None and np.any(st < 0):
@@ -450,67 +466,61 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                     return _empty(SOLVER_FAILURE if V.failure else R_INFEASIBLE, V.lp_count, t0, tol,
                                   V.failure or "LP became infeasible", warm)
                 sup, F, T, bids = r
-                _, new = V.add(F, T, bids if use_bases else None)
-                sup_u[ask], new_u[ask] = sup, new
+                vid, new = V.add(F, T, bids if use_bases else None)
+                sup_u[ask] = sup
+                new_ids = vid[new]
                 for i, v in zip(first[ask].tolist(), sup.tolist()):
                     memo[rn[i].tobytes()] = v
             s = sup_u[inv]
             fin = s - offsets <= tol
-            new_keys.append(keys[todo[fin]])
-            new_sup.append(s[fin])
-            added = bool(new_u.any())
-            stale = bool(np.any(~fin & ~new_u[inv]))  # a known point lies beyond a face: qhull dropped it
-        ak = np.concatenate([fkeys] + new_keys)
-        asup = np.concatenate([fsup] + new_sup)
-        o = np.argsort(ak, kind="stable")
-        fkeys, fsup = ak[o], asup[o]
+            H.final[todo[fin]] = True
+            H.sup[todo[fin]] = s[fin]
+            if len(new_ids):
+                ok_ins, n_ins = H.insert(V.P[: V.n], new_ids, V.eps())
+                if not ok_ins:  # an update that was not clean: qhull over all points, then go on
+                    try:
+                        H = Hull.from_qhull(V.P[: V.n])
+                    except QhullError as exc:
+                        return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
+                    kept = False
+                added = n_ins > 0 or not ok_ins
+            if not fin.all() and not added:
+                stale = True  # a known point lies beyond a face: the hull missed it
         if not added:
             if not stale or rebuilds >= 3:
                 break
-            # rebuild the hull from all points (incremental qhull can skip near-coplanar points)
             rebuilds += 1
-            hull.close()
             try:
-                hull = _hull(V.P[: V.n])
+                H = Hull.from_qhull(V.P[: V.n])
             except QhullError as exc:
                 return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
-            fkeys, fsup = np.zeros(0, np.int64), np.zeros(0)
-            continue
-        try:
-            hull = _add_points(hull, V.P[: V.n])
-        except QhullError as exc:
-            return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
-    hull.close()
-    idx = _lookup(fkeys, _keys(hull.simplices))
-    support = np.full(len(idx), np.nan)
-    support[idx >= 0] = fsup[idx[idx >= 0]]
-    res = finish(lp, hull, support, V, status, t0, tol, options, warm=warm)
+            kept = False
+    res = finish(lp, H, V, status, t0, tol, options, warm=warm)
     if use_bases:
         res.detail = (f"{n_certified} faces certified by basis bounds; {V.lp_count} LPs "
                       f"({V.backend_lps} by {getattr(backend, 'name', 'the backend')}, "
-                      f"{V.lp_count - V.backend_lps} by compiled pivots: {V.pivot_count})")
+                      f"{V.lp_count - V.backend_lps} by compiled pivots: {V.pivot_count})"
+                      + ("; previous triangulation kept" if kept else ""))
     return res
 
 
-def finish(lp, hull, support, V: _Store, status, t0, tol, options=None, warm=False) -> WFSResult:
-    pts, tens = V.P[: V.n], V.T[: V.n]
-    vid = hull.vertices
-    remap = -np.ones(len(pts), dtype=np.int64)
+def finish(lp, H: Hull, V: _Store, status, t0, tol, options=None, warm=False) -> WFSResult:
+    live = H.faces()
+    tri = H.F[live]
+    vid = np.unique(tri)
+    remap = -np.ones(V.n, dtype=np.int64)
     remap[vid] = np.arange(len(vid))
-    faces = remap[hull.simplices]
-    normals = hull.equations[:, :3].copy()
-    # orient every triangle counter-clockwise seen from outside (right-hand rule = outward normal)
-    p0, p1, p2 = (pts[hull.simplices[:, i]] for i in range(3))
-    flip = np.einsum("ij,ij->i", np.cross(p1 - p0, p2 - p0), normals) < 0
-    faces[flip] = faces[flip][:, [0, 2, 1]]
-    offsets = -hull.equations[:, 3].copy()
+    faces = remap[tri]  # counter-clockwise seen from outside by construction
+    normals = H.N[live].copy()
+    offsets = H.d[live].copy()
+    support = H.sup[live].copy()
     gaps = support - offsets
     if np.all(np.isfinite(gaps)):
         tol_reached = float(max(0.0, np.max(gaps)))
     else:
         tol_reached = float("inf")
         status = ITERATION_CAP
-    Vx, T = pts[vid].copy(), tens[vid].copy()
+    Vx, T = V.P[vid].copy(), V.T[vid].copy()
     jw = lp.jrf_world(T)
     jg = jw @ lp.R_0_GF
     ra = (options.ratio_cc, options.ratio_ap) if options is not None else (0.5, 0.3)
@@ -521,6 +531,10 @@ def finish(lp, hull, support, V: _Store, status, t0, tol, options=None, warm=Fal
         time_s=time.perf_counter() - t0, warm=warm, options=options, lp=lp,
     )
     if V.use_bases:
-        b = V.VB[vid].ravel()
-        res.bases = V.basis_set(b[b >= 0])
+        b = V.VB[vid][:, :SEED_WIDTH]
+        have = b >= 0
+        bs = V.basis_set(b[have])
+        bs.vertex = np.broadcast_to(np.arange(len(vid))[:, None], b.shape)[have].copy()
+        bs.faces = faces
+        res.bases = bs
     return res

@@ -52,6 +52,9 @@ class LPBackend(abc.ABC):
     #: basis (:mod:`wfs_ros.core.simplex`) and calls the backend only for phase 1 and fallbacks.
     #: False routes every LP through the backend (e.g. to test its failure handling).
     allow_pivots = True
+    #: Relative accuracy of the points it returns: the ICHM merges points and decides whether a
+    #: point lies beyond a face to within this fraction of the polytope's size.
+    accuracy = 1e-9
 
     @abc.abstractmethod
     def load(self, lp, warm: bool = True) -> None:
