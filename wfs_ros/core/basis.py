@@ -43,6 +43,7 @@ class BasisSet:
     c: np.ndarray  # (K, 3) the directions whose LPs produced them
     vertex: np.ndarray | None = None  # (K,) the result vertex each basis belongs to (warm start)
     faces: np.ndarray | None = None  # (f, 3) that result's triangles, counter-clockwise from outside
+    neighbours: np.ndarray | None = None  # (f, 3) face across each edge faces[:, i] -> faces[:, i + 1]
 
     def __len__(self) -> int:
         return len(self.basic)
@@ -103,6 +104,20 @@ class BasisEvaluator:
         if lp.G.size:
             feas &= np.max(t @ lp.G.T - lp.h, axis=1) <= 1e-9 * self.scale
         return feas, t, Y
+
+    def seed_points(self, bases: "BasisSet", gap_tol: float):
+        """Warm-start evaluation in one compiled pass: for each basis its primal point, whether it
+        is feasible and (by its own dual bound along the direction that produced it) within
+        ``gap_tol`` of the support there, and its dual table.
+
+        Returns ``(keep (K,), t (K, m), F (K, 3), D (K, r + m, 3))``."""
+        lp = self.lp
+        row_val = np.concatenate([lp.b_eq, lp.h]).astype(float)
+        return _seed_kernel(np.ascontiguousarray(self.A_all), np.ascontiguousarray(lp.A_F),
+                            np.ascontiguousarray(lp.b_F, dtype=float), lp.lb, lp.ub, row_val, self.k_eq,
+                            np.ascontiguousarray(bases.basic), np.ascontiguousarray(bases.upper),
+                            np.ascontiguousarray(bases.c, dtype=float), 1e-7 * self.scale,
+                            1e-9 * self.scale, float(gap_tol))
 
     def dual_table(self, Y: np.ndarray) -> np.ndarray:
         """Per basis, the linear maps n -> (duals y, reduced costs) stacked: (K, r + m, 3).
@@ -287,3 +302,189 @@ def _dual_table_kernel(Y, A, AF):  # pragma: no cover - compiled
                 D[k, r + j, 1] -= a * y1
                 D[k, r + j, 2] -= a * y2
     return D
+
+
+@njit(cache=True, nogil=True)
+def pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb):  # pragma: no cover - compiled
+    """Weak-duality bound of max n . F from basis k's dual table (see BasisEvaluator.dual_table)."""
+    r = y.shape[0]
+    m = lb.shape[0]
+    for i in range(r):
+        y[i] = D[k, i, 0] * n0 + D[k, i, 1] * n1 + D[k, i, 2] * n2
+    for j in range(m):
+        rb[j] = D[k, r + j, 0] * n0 + D[k, r + j, 1] * n1 + D[k, r + j, 2] * n2
+    for i in range(ke, r):  # inequality duals must be >= 0: clip and correct the reduced costs
+        v = y[i]
+        if v < 0.0:
+            for j in range(m):
+                rb[j] += v * A[i, j]
+            y[i] = 0.0
+    tot = bF[0] * n0 + bF[1] * n1 + bF[2] * n2
+    for j in range(m):
+        a = rb[j] * lb[j]
+        b = rb[j] * ub[j]
+        tot += a if a > b else b
+    for i in range(r):
+        tot += y[i] * row_val[i]
+    return tot
+
+
+@njit(cache=True, nogil=True)
+def _seed_kernel(A, AF, bF, lb, ub, row_val, ke, basic, upper, C, box_eps, res_tol, gap_tol):  # pragma: no cover
+    K, r = basic.shape
+    m = lb.shape[0]
+    keep = np.zeros(K, np.bool_)
+    T = np.zeros((K, m))
+    Fo = np.zeros((K, 3))
+    D = np.zeros((K, r + m, 3))
+    is_basic = np.zeros(m + r, np.bool_)
+    cols = np.empty(r, np.int64)
+    rows = np.empty(r, np.int64)
+    piv = np.empty(r, np.int64)
+    LU = np.empty((r, r))
+    x = np.empty(r)
+    W = np.empty((r, 3))
+    y = np.empty(r)
+    rb = np.empty(m)
+    t = np.empty(m)
+    for k in range(K):
+        is_basic[:] = False
+        for i in range(r):
+            is_basic[basic[k, i]] = True
+        s = 0
+        for j in range(m):
+            if is_basic[j]:
+                cols[s] = j
+                s += 1
+        nt = 0
+        for i in range(r):
+            if not is_basic[m + i]:
+                rows[nt] = i
+                nt += 1
+        if nt != s:
+            continue
+        for j in range(m):
+            t[j] = 0.0 if is_basic[j] else (ub[j] if upper[k, j] else lb[j])
+        scale = 0.0
+        for a in range(s):
+            i = rows[a]
+            acc = row_val[i]
+            for j in range(m):
+                if not is_basic[j]:
+                    acc -= A[i, j] * t[j]
+            x[a] = acc
+            for b in range(s):
+                v = A[i, cols[b]]
+                LU[a, b] = v
+                if abs(v) > scale:
+                    scale = abs(v)
+        for b in range(s):
+            for dd in range(3):
+                W[b, dd] = AF[dd, cols[b]]
+        # LU with partial pivoting: P M = L U (L unit lower, in place)
+        good = True
+        for c in range(s):
+            p = c
+            best = abs(LU[c, c])
+            for i in range(c + 1, s):
+                if abs(LU[i, c]) > best:
+                    best, p = abs(LU[i, c]), i
+            if best <= 1e-13 * scale:
+                good = False
+                break
+            piv[c] = p
+            if p != c:
+                for j in range(s):
+                    LU[c, j], LU[p, j] = LU[p, j], LU[c, j]
+            inv = 1.0 / LU[c, c]
+            for i in range(c + 1, s):
+                f = LU[i, c] * inv
+                LU[i, c] = f
+                if f != 0.0:
+                    for j in range(c + 1, s):
+                        LU[i, j] -= f * LU[c, j]
+        if not good:
+            continue
+        # primal: M x = rhs  ->  apply P, forward with L, back with U
+        for c in range(s):
+            p = piv[c]
+            if p != c:
+                x[c], x[p] = x[p], x[c]
+        for i in range(s):
+            acc = x[i]
+            for j in range(i):
+                acc -= LU[i, j] * x[j]
+            x[i] = acc
+        for i in range(s - 1, -1, -1):
+            acc = x[i]
+            for j in range(i + 1, s):
+                acc -= LU[i, j] * x[j]
+            x[i] = acc / LU[i, i]
+        # duals: M^T W = AF_B^T  ->  U^T Z = B, L^T V = Z, W = P^T V
+        for dd in range(3):
+            for i in range(s):
+                acc = W[i, dd]
+                for j in range(i):
+                    acc -= LU[j, i] * W[j, dd]
+                W[i, dd] = acc / LU[i, i]
+            for i in range(s - 1, -1, -1):
+                acc = W[i, dd]
+                for j in range(i + 1, s):
+                    acc -= LU[j, i] * W[j, dd]
+                W[i, dd] = acc
+        for c in range(s - 1, -1, -1):
+            p = piv[c]
+            if p != c:
+                for dd in range(3):
+                    W[c, dd], W[p, dd] = W[p, dd], W[c, dd]
+        for b in range(s):
+            t[cols[b]] = x[b]
+        feas = True
+        for j in range(m):
+            v = t[j]
+            if not (v >= lb[j] - box_eps and v <= ub[j] + box_eps):
+                feas = False
+                break
+            if v < lb[j]:
+                t[j] = lb[j]
+            elif v > ub[j]:
+                t[j] = ub[j]
+        if not feas:
+            continue
+        for i in range(r):
+            acc = -row_val[i]
+            for j in range(m):
+                acc += A[i, j] * t[j]
+            if (i < ke and abs(acc) > res_tol) or (i >= ke and acc > res_tol):
+                feas = False
+                break
+        if not feas:
+            continue
+        for j in range(m):
+            T[k, j] = t[j]
+        for dd in range(3):
+            acc = bF[dd]
+            for j in range(m):
+                acc += AF[dd, j] * t[j]
+            Fo[k, dd] = acc
+        for i in range(r):
+            for dd in range(3):
+                D[k, i, dd] = 0.0
+        for a in range(s):
+            for dd in range(3):
+                D[k, rows[a], dd] = W[a, dd]
+        for j in range(m):
+            for dd in range(3):
+                D[k, r + j, dd] = AF[dd, j]
+        for a in range(s):
+            i = rows[a]
+            y0, y1, y2 = W[a, 0], W[a, 1], W[a, 2]
+            for j in range(m):
+                v = A[i, j]
+                D[k, r + j, 0] -= v * y0
+                D[k, r + j, 1] -= v * y1
+                D[k, r + j, 2] -= v * y2
+        c0, c1, c2 = C[k, 0], C[k, 1], C[k, 2]
+        ubd = pair_bound(D, k, c0, c1, c2, lb, ub, row_val, A, bF, ke, y, rb)
+        keep[k] = ubd - (c0 * Fo[k, 0] + c1 * Fo[k, 1] + c2 * Fo[k, 2]) <= gap_tol
+    return keep, T, Fo, D

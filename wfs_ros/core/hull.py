@@ -37,26 +37,25 @@ class Hull:
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
-    def _of(cls, P: np.ndarray, tri: np.ndarray, normals: np.ndarray | None):
-        """From oriented triangles; planes from ``normals`` (unit) or the triangles themselves."""
+    def _of(cls, P: np.ndarray, tri: np.ndarray, normals: np.ndarray | None, nb: np.ndarray | None = None):
+        """From oriented triangles; planes from ``normals`` (unit) or the triangles themselves.
+        None unless the triangles form a closed, consistently oriented surface of non-degenerate
+        faces."""
         f = len(tri)
         h = cls(max(1024, 4 * f))
         h.F[:f] = tri
         if normals is None:
-            a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
-            n = np.cross(b - a, c - a)
-            ln = np.linalg.norm(n, axis=1)
-            if np.any(ln <= 0):
+            if not _planes(P, h.F, h.N, h.d, f):
                 return None
-            normals = n / ln[:, None]
-        h.N[:f] = normals
-        h.d[:f] = np.max(np.einsum("fkj,fj->fk", P[tri], normals), axis=1)
+        else:
+            h.N[:f] = normals
+            h.d[:f] = np.max(np.einsum("fkj,fj->fk", P[tri], normals), axis=1)
         h.alive[:f] = True
         h.nf = f
-        nb = _neighbours(tri)
-        if nb is None:
+        if nb is not None:
+            h.NB[:f] = nb
+        elif not _link(h.F, h.NB, f):
             return None
-        h.NB[:f] = nb
         return h
 
     @classmethod
@@ -77,18 +76,21 @@ class Hull:
         return h
 
     @classmethod
-    def from_triangles(cls, P: np.ndarray, tri: np.ndarray, eps: float) -> "Hull | None":
+    def from_triangles(cls, P: np.ndarray, tri: np.ndarray, eps: float,
+                       nb: np.ndarray | None = None) -> "Hull | None":
         """Reuses a triangulation (oriented counter-clockwise from outside) over moved points.
 
         Triangles whose vertices have merged are dropped (an edge collapse), and edges that are
         no longer convex are flipped (each flip adds a tetrahedron, so flipping ends).  The
         result must be a closed surface, every edge convex and every face facing away from the
-        centroid; None otherwise."""
+        centroid; None otherwise.  ``nb``: the triangles' neighbours, when known to be valid."""
         tri = np.asarray(tri, np.int64)
-        tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+        keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+        if not keep.all():
+            tri, nb = tri[keep], None
         if len(tri) < 4:
             return None
-        h = cls._of(P, tri, None)
+        h = cls._of(P, tri, None, nb)
         if h is None:
             return None
         f = h.nf
@@ -97,8 +99,7 @@ class Hull:
                 return None
             if _neighbours(h.F[:f]) is None or not _locally_convex(h.F, h.NB, h.N, h.d, f, P, eps):
                 return None
-        centre = P[np.unique(h.F[:f])].mean(axis=0)
-        if np.any(h.N[:f] @ centre - h.d[:f] >= -eps):
+        if not _faces_away(P, h.F, h.N, h.d, f, eps):
             return None
         return h
 
@@ -125,25 +126,22 @@ class Hull:
     def insert(self, P: np.ndarray, ids, eps: float) -> tuple[bool, int]:
         """Inserts the points P[ids] in order.  Returns (clean, number that became vertices);
         not clean means an update failed and the hull must be rebuilt."""
-        mark = np.full(self.nf + 64 * (len(ids) + 1), -1, np.int64)
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
         nxt = np.full(len(P), -1, np.int64)
         prv = np.full(len(P), -1, np.int64)
-        count = 0
-        for pid in np.asarray(ids, np.int64).tolist():
-            while True:
-                self._grow(self.nf + 256)
-                if len(mark) < len(self.F):
-                    mark = np.full(len(self.F), -1, np.int64)
-                code, nf = _insert(P, pid, self.F, self.NB, self.N, self.d, self.alive, self.final,
-                                   self.sup, self.nf, eps, mark, nxt, prv)
-                if code == FULL:
-                    self._grow(2 * len(self.F))
-                    continue
-                break
+        done = count = 0
+        while done < len(ids):
+            self._grow(self.nf + 64 * (len(ids) - done) + 256)
+            mark = np.full(len(self.F), -1, np.int64)
+            code, nf, k, c = _insert_many(P, ids[done:], self.F, self.NB, self.N, self.d, self.alive,
+                                          self.final, self.sup, self.nf, eps, mark, nxt, prv)
+            self.nf = nf
+            done += k
+            count += c
             if code == FAILED:
                 return False, count
-            count += code == INSERTED
-            self.nf = nf
+            if code == FULL:
+                self._grow(2 * len(self.F))
         return True, count
 
 
@@ -183,21 +181,63 @@ def remove_vertices(tri: np.ndarray, drop) -> np.ndarray | None:
 def _neighbours(tri: np.ndarray) -> np.ndarray | None:
     """Face across each directed edge, by matching every edge with its reverse; None unless the
     triangles form a closed, consistently oriented surface."""
-    f = len(tri)
-    a = tri.ravel()
-    b = tri[:, [1, 2, 0]].ravel()
-    base = np.int64(max(int(tri.max()) + 1, 1))
-    fwd = a * base + b
-    rev = b * base + a
-    order = np.argsort(fwd)
-    sf = fwd[order]
-    if len(sf) > 1 and np.any(sf[1:] == sf[:-1]):
-        return None  # an edge used twice in the same direction
-    pos = np.searchsorted(sf, rev)
-    pos = np.minimum(pos, len(sf) - 1)
-    if np.any(sf[pos] != rev):
-        return None  # an edge without its twin: not closed
-    return (order[pos] // 3).reshape(f, 3)
+    tri = np.ascontiguousarray(tri, dtype=np.int64)
+    NB = np.full(tri.shape, -1, np.int64)
+    return NB if _link(tri, NB, len(tri)) else None
+
+
+@njit(cache=True, nogil=True)
+def _link(F, NB, nf):  # pragma: no cover - compiled
+    """Fills NB for faces [0, nf) by matching each directed edge a -> b with b -> a; False if an
+    edge has no twin or is used twice in one direction."""
+    base = 1
+    for f in range(nf):
+        for e in range(3):
+            if F[f, e] + 1 > base:
+                base = F[f, e] + 1
+    E = 3 * nf
+    key = np.empty(E, np.int64)
+    for f in range(nf):
+        for e in range(3):
+            key[3 * f + e] = F[f, e] * base + F[f, (e + 1) % 3]
+    order = np.argsort(key)
+    sk = key[order]
+    for i in range(1, E):
+        if sk[i] == sk[i - 1]:
+            return False
+    for f in range(nf):
+        for e in range(3):
+            rev = F[f, (e + 1) % 3] * base + F[f, e]
+            i = np.searchsorted(sk, rev)
+            if i >= E or sk[i] != rev:
+                return False
+            NB[f, e] = order[i] // 3
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _planes(P, F, N, d, nf):  # pragma: no cover - compiled
+    for f in range(nf):
+        if not _plane(P, F[f, 0], F[f, 1], F[f, 2], N, d, f):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _faces_away(P, F, N, d, nf, eps):  # pragma: no cover - compiled
+    """Every face's plane has the mean of the face corners strictly beneath it."""
+    cx = cy = cz = 0.0
+    for f in range(nf):
+        for k in range(3):
+            v = F[f, k]
+            cx += P[v, 0]
+            cy += P[v, 1]
+            cz += P[v, 2]
+    cx, cy, cz = cx / (3 * nf), cy / (3 * nf), cz / (3 * nf)
+    for f in range(nf):
+        if N[f, 0] * cx + N[f, 1] * cy + N[f, 2] * cz - d[f] >= -eps:
+            return False
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -281,6 +321,23 @@ def _flip_reflex(F, NB, N, d, nf, P, eps, max_flips):  # pragma: no cover - comp
                     return -1
                 break
     return flips
+
+
+@njit(cache=True, nogil=True)
+def _insert_many(P, ids, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv):  # pragma: no cover
+    """Inserts P[ids] in order until done, a failure or a full face table.  Returns
+    (last code, face count, points processed, points that became vertices)."""
+    count = 0
+    for i in range(ids.shape[0]):
+        code, nf2 = _insert(P, ids[i], F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv)
+        if code == FULL:
+            return FULL, nf, i, count
+        if code == FAILED:
+            return FAILED, nf, i + 1, count
+        if code == INSERTED:
+            count += 1
+        nf = nf2
+    return INSERTED, nf, ids.shape[0], count
 
 
 @njit(cache=True, nogil=True)

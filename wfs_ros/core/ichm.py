@@ -29,7 +29,7 @@ from numba import njit
 from scipy.spatial import QhullError
 
 from ..lp.base import INFEASIBLE
-from .basis import BasisEvaluator, BasisSet, basis_from_status
+from .basis import BasisEvaluator, BasisSet, basis_from_status, pair_bound
 from .constraints import ellipse_measure, shear_ratio
 from .hull import Hull, remove_vertices
 from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITERATION_CAP, OK,
@@ -203,16 +203,11 @@ class _Store:
         compiled pivots from the kept basis best along it.  When every previous vertex has its
         new point, the previous triangulation over them is reused if it is still convex (the
         returned :class:`Hull`, with any further seed points inserted); None otherwise."""
-        feas, T, Y = self.ev.evaluate(seeds)
-        ok = np.flatnonzero(feas)
-        F = np.zeros((0, 3))
+        keep, T, F, D = self.ev.seed_points(seeds, SEED_GAP * tol)
+        ok = np.flatnonzero(keep)
+        F, D = F[ok], D[ok]
         if len(ok):
-            C = seeds.c[ok]
-            F = T[ok] @ self.lp.A_F.T + self.lp.b_F
-            D = self.ev.dual_table(Y[ok])
-            gap = self.ev.upper_bounds(D, C) - np.einsum("ij,ij->i", C, F)
-            near = gap <= SEED_GAP * tol
-            ok, F, D = ok[near], F[near], D[near]
+            self.scale = max(self.scale, float(np.max(np.abs(F))))
         self.n_dropped = int(len(seeds) - len(ok))
         if not len(ok):
             return None
@@ -242,13 +237,13 @@ class _Store:
         dup = np.zeros(nprev, bool)
         dup[order[1:]] = (where[order[1:]] == where[order[:-1]]) & (where[order[1:]] >= 0)
         gone = np.flatnonzero((where < 0) | dup)
-        tri = seeds.faces
+        tri, nb = seeds.faces, seeds.neighbours
         if len(gone):
-            tri = remove_vertices(tri, gone)
+            tri, nb = remove_vertices(tri, gone), None
             if tri is None:
                 return None
         eps = self.eps()
-        hull = Hull.from_triangles(self.P[: self.n], where[tri], eps)
+        hull = Hull.from_triangles(self.P[: self.n], where[tri], eps, nb)
         if hull is None:
             return None
         extra = np.setdiff1d(np.arange(self.n), where[tri])
@@ -295,31 +290,6 @@ def _attach(VB, vid, bids, width):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb):  # pragma: no cover - compiled
-    """Weak-duality bound of max n . F from basis k's dual table (see BasisEvaluator.dual_table)."""
-    r = y.shape[0]
-    m = lb.shape[0]
-    for i in range(r):
-        y[i] = D[k, i, 0] * n0 + D[k, i, 1] * n1 + D[k, i, 2] * n2
-    for j in range(m):
-        rb[j] = D[k, r + j, 0] * n0 + D[k, r + j, 1] * n1 + D[k, r + j, 2] * n2
-    for i in range(ke, r):  # inequality duals must be >= 0: clip and correct the reduced costs
-        v = y[i]
-        if v < 0.0:
-            for j in range(m):
-                rb[j] += v * A[i, j]
-            y[i] = 0.0
-    tot = bF[0] * n0 + bF[1] * n1 + bF[2] * n2
-    for j in range(m):
-        a = rb[j] * lb[j]
-        b = rb[j] * ub[j]
-        tot += a if a > b else b
-    for i in range(r):
-        tot += y[i] * row_val[i]
-    return tot
-
-
-@njit(cache=True, nogil=True)
 def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, inc_face, ring):  # pragma: no cover
     """Per face: the smallest basis bound of its support over its vertices' bases and, if that
     does not reach ``thr``, over the bases of its 1-ring; and the basis id giving it."""
@@ -343,7 +313,7 @@ def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, i
                 k = VB[v, s]
                 if k < 0:
                     break
-                val = _pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
+                val = pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
                 if val < u:
                     u, bi = val, k
         if ring and u > thr[p]:
@@ -360,7 +330,7 @@ def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, i
                             k = VB[v, s]
                             if k < 0:
                                 break
-                            val = _pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
+                            val = pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
                             if val < u:
                                 u, bi = val, k
                 if u <= thr[p]:
@@ -390,7 +360,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
     H = V.seed(seeds, tol) if warm else None
     kept = H is not None
-    if V.failure is None and not V.infeasible and (not warm or not _full_rank(V)):
+    if H is None and V.failure is None and not V.infeasible and (not warm or not _full_rank(V)):
         D0 = initial_directions()
         first = V.solve(D0[:1], None)  # phase 1 by the backend
         if first is not None and use_bases and first[3][0] >= 0:
@@ -408,7 +378,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                       "no muscle tensions satisfy " + ("the GH constraints" if gh else "equilibrium and bounds"))
     if V.failure:
         return _empty(SOLVER_FAILURE, V.lp_count, t0, tol, V.failure)
-    if not _full_rank(V):
+    if H is None and not _full_rank(V):
         res = _empty(DEGENERATE, V.lp_count, t0, tol, "feasible forces span fewer than 3 dimensions")
         res.vertices, res.tensions = V.P[: V.n].copy(), V.T[: V.n].copy()
         return res
@@ -536,5 +506,8 @@ def finish(lp, H: Hull, V: _Store, status, t0, tol, options=None, warm=False) ->
         bs = V.basis_set(b[have])
         bs.vertex = np.broadcast_to(np.arange(len(vid))[:, None], b.shape)[have].copy()
         bs.faces = faces
+        fmap = np.full(len(H.F), -1, np.int64)
+        fmap[live] = np.arange(len(live))
+        bs.neighbours = fmap[H.NB[live]]
         res.bases = bs
     return res
