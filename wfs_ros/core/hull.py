@@ -190,28 +190,40 @@ def _neighbours(tri: np.ndarray) -> np.ndarray | None:
 def _link(F, NB, nf):  # pragma: no cover - compiled
     """Fills NB for faces [0, nf) by matching each directed edge a -> b with b -> a; False if an
     edge has no twin or is used twice in one direction."""
-    base = 1
+    nv = 0
     for f in range(nf):
         for e in range(3):
-            if F[f, e] + 1 > base:
-                base = F[f, e] + 1
-    E = 3 * nf
-    key = np.empty(E, np.int64)
+            if F[f, e] + 1 > nv:
+                nv = F[f, e] + 1
+    # directed edges grouped by their start vertex (CSR)
+    ptr = np.zeros(nv + 1, np.int64)
     for f in range(nf):
         for e in range(3):
-            key[3 * f + e] = F[f, e] * base + F[f, (e + 1) % 3]
-    order = np.argsort(key)
-    sk = key[order]
-    for i in range(1, E):
-        if sk[i] == sk[i - 1]:
-            return False
+            ptr[F[f, e] + 1] += 1
+    for v in range(nv):
+        ptr[v + 1] += ptr[v]
+    fill = ptr[:-1].copy()
+    end = np.empty(3 * nf, np.int64)
+    face = np.empty(3 * nf, np.int64)
     for f in range(nf):
         for e in range(3):
-            rev = F[f, (e + 1) % 3] * base + F[f, e]
-            i = np.searchsorted(sk, rev)
-            if i >= E or sk[i] != rev:
+            a = F[f, e]
+            i = fill[a]
+            end[i] = F[f, (e + 1) % 3]
+            face[i] = f
+            fill[a] += 1
+    for f in range(nf):
+        for e in range(3):
+            a, b = F[f, e], F[f, (e + 1) % 3]
+            twin = -1
+            for i in range(ptr[b], ptr[b + 1]):
+                if end[i] == a:
+                    if twin >= 0:
+                        return False  # b -> a used twice
+                    twin = face[i]
+            if twin < 0:
                 return False
-            NB[f, e] = order[i] // 3
+            NB[f, e] = twin
     return True
 
 

@@ -290,9 +290,12 @@ def _attach(VB, vid, bids, width):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, inc_face, ring):  # pragma: no cover
+def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, inc_face, ring,
+                 first_fit):  # pragma: no cover
     """Per face: the smallest basis bound of its support over its vertices' bases and, if that
-    does not reach ``thr``, over the bases of its 1-ring; and the basis id giving it."""
+    does not reach ``thr``, over the bases of its 1-ring; and the basis id giving it.  With
+    ``first_fit`` the first bound within ``thr`` is taken (warm cycles: fewer evaluations, a
+    looser but still rigorous outer bound)."""
     R = faces.shape[0]
     r = D.shape[1] - lb.shape[0]
     y = np.empty(r)
@@ -316,6 +319,10 @@ def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, i
                 val = pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
                 if val < u:
                     u, bi = val, k
+                if first_fit and u <= thr[p]:
+                    break  # settled: any bound within tol will do
+            if first_fit and u <= thr[p]:
+                break
         if ring and u > thr[p]:
             for a in range(3):
                 v0 = S[f, a]
@@ -407,7 +414,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
             inc_ptr = np.searchsorted(flat[order], np.arange(V.n + 1))
             inc_face = live[order // 3]
             ub, best = _face_bounds(S, todo, normals, offsets + tol, V.VB[: V.n], V.D, lp.lb, lp.ub,
-                                    V.row_val, V.A, lp.b_F, V.ke, inc_ptr, inc_face, RING_BOUNDS)
+                                    V.row_val, V.A, lp.b_F, V.ke, inc_ptr, inc_face, RING_BOUNDS, warm)
             settled = ub - offsets <= tol
             H.final[todo[settled]] = True
             H.sup[todo[settled]] = ub[settled]
