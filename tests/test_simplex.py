@@ -39,7 +39,8 @@ def _run(lp, N, basic, upper, max_iter=500):
     return solve_batch(np.ascontiguousarray(A), np.ascontiguousarray(lp.A_F), lp.b_F, lp.lb, lp.ub,
                        row_val, lp.A_eq.shape[0], np.ascontiguousarray(N),
                        np.tile(basic, (P, 1)), np.tile(upper[: lp.m], (P, 1)), max_iter,
-                       1e-7 * max(1.0, float(lp.ub.max())))
+                       1e-7 * max(1.0, float(lp.ub.max())), np.zeros((P, len(row_val), len(row_val))),
+                       np.zeros(P, bool))
 
 
 @pytest.mark.parametrize("posture", sorted(PAPER_POSTURES_DEG))

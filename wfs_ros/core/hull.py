@@ -34,6 +34,7 @@ class Hull:
         self.final = np.zeros(cap, np.bool_)
         self.sup = np.full(cap, np.nan)
         self.nf = 0
+        self._mark = self._nxt = self._prv = None
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
@@ -127,14 +128,17 @@ class Hull:
         """Inserts the points P[ids] in order.  Returns (clean, number that became vertices);
         not clean means an update failed and the hull must be rebuilt."""
         ids = np.ascontiguousarray(ids, dtype=np.int64)
-        nxt = np.full(len(P), -1, np.int64)
-        prv = np.full(len(P), -1, np.int64)
+        if self._nxt is None or len(self._nxt) < len(P):  # scratch, left all -1 by the kernel
+            self._nxt = np.full(2 * len(P) + 64, -1, np.int64)
+            self._prv = np.full(2 * len(P) + 64, -1, np.int64)
         done = count = 0
         while done < len(ids):
             self._grow(self.nf + 64 * (len(ids) - done) + 256)
-            mark = np.full(len(self.F), -1, np.int64)
+            if self._mark is None or len(self._mark) < len(self.F):  # face stamps: point ids
+                self._mark = np.full(len(self.F), -1, np.int64)
             code, nf, k, c = _insert_many(P, ids[done:], self.F, self.NB, self.N, self.d, self.alive,
-                                          self.final, self.sup, self.nf, eps, mark, nxt, prv)
+                                          self.final, self.sup, self.nf, eps, self._mark, self._nxt,
+                                          self._prv)
             self.nf = nf
             done += k
             count += c

@@ -40,8 +40,8 @@ from .simplex import solve_batch
 RING_BOUNDS = True  # faces their own vertices' bases cannot settle try their neighbours' bases
 SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
 WIDTH = 4  # bases kept per vertex
-SEED_WIDTH = 2  # of which from the previous cycle's seeds
-MAX_LOST = 0.1  # warm start keeps the previous triangulation unless more vertices than this lost
+SEED_WIDTH = 1  # of which from the previous cycle's seeds
+MAX_LOST = 0.5  # warm start keeps the previous triangulation unless more vertices than this lost
 MAX_PIVOTS = 500  # per compiled LP; beyond it the LP goes to the backend
 _KEY = np.int64(1 << 20)  # face key: sorted vertex ids in base 2^20 (fewer than 1M points)
 
@@ -89,6 +89,8 @@ class _Store:
             self.Bu = np.zeros((512, m), bool)
             self.Bc = np.zeros((512, 3))
             self.D = np.zeros((512, r + m, 3))
+            self.Binv = np.zeros((512, r, r))  # basis inverse, where known (hasB)
+            self.hasB = np.zeros(512, bool)
             self.nb = 0
             self.VB = np.full((256, WIDTH), -1, np.int64)  # vertex -> basis ids
 
@@ -97,13 +99,17 @@ class _Store:
         return max(1e-9, float(getattr(self.backend, "accuracy", 1e-9))) * self.scale
 
     # -- storage -----------------------------------------------------------------------------
-    def _push_bases(self, basic, upper, c, D) -> np.ndarray:
+    def _push_bases(self, basic, upper, c, D, Binv=None) -> np.ndarray:
         k = len(basic)
         need = self.nb + k
         self.Bb, self.Bu, self.Bc, self.D = (_grow(self.Bb, need), _grow(self.Bu, need),
                                              _grow(self.Bc, need), _grow(self.D, need))
+        self.Binv, self.hasB = _grow(self.Binv, need), _grow(self.hasB, need)
         ids = np.arange(self.nb, need)
         self.Bb[ids], self.Bu[ids], self.Bc[ids], self.D[ids] = basic, upper, c, D
+        if Binv is not None:
+            self.Binv[ids] = Binv
+        self.hasB[ids] = Binv is not None
         self.nb = need
         return ids
 
@@ -166,9 +172,10 @@ class _Store:
         if self.pivots and start is not None and k:
             lp = self.lp
             feas_tol = 1e-7 * self.ev.scale
+            Binv = self.Binv[start]
             Tn, Bn, Un, Yn, bound, st, piv = solve_batch(
                 self.A, self.AF, lp.b_F, lp.lb, lp.ub, self.row_val, self.ke, np.ascontiguousarray(N),
-                self.Bb[start], self.Bu[start], MAX_PIVOTS, feas_tol)
+                self.Bb[start], self.Bu[start], MAX_PIVOTS, feas_tol, Binv, self.hasB[start])
             self.pivot_count += int(piv.sum())
             self.lp_count += k
             ok = st == PIVOT_OK
@@ -183,7 +190,7 @@ class _Store:
                 F[i] = Tn[i] @ lp.A_F.T + lp.b_F
                 T[i] = Tn[i]
                 sup[i] = np.maximum(bound[i], np.einsum("ij,ij->i", N[i], F[i]))
-                bids[i] = self._push_bases(Bn[i], Un[i], N[i], self.ev.dual_table(Yn[i]))
+                bids[i] = self._push_bases(Bn[i], Un[i], N[i], self.ev.dual_table(Yn[i]), Binv[i])
             todo = np.flatnonzero(~ok)
         for i in todo:
             r = self._backend_lp(N[i])
@@ -246,7 +253,9 @@ class _Store:
         hull = Hull.from_triangles(self.P[: self.n], where[tri], eps, nb)
         if hull is None:
             return None
-        extra = np.setdiff1d(np.arange(self.n), where[tri])
+        used = np.zeros(self.n, bool)
+        used[where[tri]] = True
+        extra = np.flatnonzero(~used)
         if len(extra) and not hull.insert(self.P[: self.n], extra, eps)[0]:
             return None
         return hull
@@ -287,6 +296,27 @@ def _attach(VB, vid, bids, width):  # pragma: no cover - compiled
             if row[s] < 0:
                 row[s] = b
                 break
+
+
+@njit(cache=True, nogil=True)
+def _incidence(S, alive, nf, nv):  # pragma: no cover - compiled
+    """Vertex -> incident live faces, as CSR (ptr, faces)."""
+    ptr = np.zeros(nv + 1, np.int64)
+    for f in range(nf):
+        if alive[f]:
+            for k in range(3):
+                ptr[S[f, k] + 1] += 1
+    for v in range(nv):
+        ptr[v + 1] += ptr[v]
+    fill = ptr[:-1].copy()
+    out = np.empty(ptr[nv], np.int64)
+    for f in range(nf):
+        if alive[f]:
+            for k in range(3):
+                v = S[f, k]
+                out[fill[v]] = f
+                fill[v] += 1
+    return ptr, out
 
 
 @njit(cache=True, nogil=True)
@@ -407,12 +437,8 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
         normals, offsets = np.ascontiguousarray(H.N[todo]), H.d[todo]
         start = None
         if use_bases:
-            live = H.faces()
             S = H.F[:nf]
-            flat = S[live].ravel()
-            order = np.argsort(flat, kind="stable")
-            inc_ptr = np.searchsorted(flat[order], np.arange(V.n + 1))
-            inc_face = live[order // 3]
+            inc_ptr, inc_face = _incidence(S, H.alive, nf, V.n)
             ub, best = _face_bounds(S, todo, normals, offsets + tol, V.VB[: V.n], V.D, lp.lb, lp.ub,
                                     V.row_val, V.A, lp.b_F, V.ke, inc_ptr, inc_face, RING_BOUNDS, warm)
             settled = ub - offsets <= tol
@@ -484,7 +510,9 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
 def finish(lp, H: Hull, V: _Store, status, t0, tol, options=None, warm=False) -> WFSResult:
     live = H.faces()
     tri = H.F[live]
-    vid = np.unique(tri)
+    used = np.zeros(V.n, bool)
+    used[tri.ravel()] = True
+    vid = np.flatnonzero(used)
     remap = -np.ones(V.n, dtype=np.int64)
     remap[vid] = np.arange(len(vid))
     faces = remap[tri]  # counter-clockwise seen from outside by construction

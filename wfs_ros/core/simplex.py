@@ -130,9 +130,11 @@ def dual_bound(y, c, A, lb, ub, row_val, ke, rb):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _solve_one(A, c, zlo, zhi, row_val, ke, basic, upper, max_iter, feas_tol,
-               x, pos, Binv, work, rhs, y, w, d, rb):  # pragma: no cover - compiled
+               x, pos, Binv, have_inverse, work, rhs, y, w, d, rb):  # pragma: no cover - compiled
     """Primal simplex (maximisation) from the basis (basic, upper), both updated in place.
-    Returns (status, bound, pivots)."""
+    ``have_inverse``: Binv already holds the start basis' inverse (else it is factorised).
+    On return Binv is the final basis' inverse (refactorised at least every REFACTOR_EVERY
+    pivots).  Returns (status, bound, pivots)."""
     r, m = A.shape
     nz = m + r
     for j in range(nz):
@@ -146,7 +148,7 @@ def _solve_one(A, c, zlo, zhi, row_val, ke, basic, upper, max_iter, feas_tol,
                 upper[j] = True
             else:
                 x[j] = zhi[j] if upper[j] else zlo[j]
-    if not _factor(A, basic, Binv, work):
+    if not have_inverse and not _factor(A, basic, Binv, work):
         return SINGULAR, np.inf, 0
     _basic_values(A, basic, pos, x, Binv, rhs)
     for i in range(r):
@@ -270,10 +272,7 @@ def _solve_one(A, c, zlo, zhi, row_val, ke, basic, upper, max_iter, feas_tol,
                         Binv[i, k] -= f * Binv[leave, k]
         it += 1
     if status == OPTIMAL and since_factor:
-        # final duals and primal values from a fresh factorisation
-        if not _factor(A, basic, Binv, work):
-            return SINGULAR, np.inf, it
-        _basic_values(A, basic, pos, x, Binv, rhs)
+        _basic_values(A, basic, pos, x, Binv, rhs)  # primal values afresh from the updated inverse
     for k in range(r):
         acc = 0.0
         for i in range(r):
@@ -290,8 +289,11 @@ def _solve_one(A, c, zlo, zhi, row_val, ke, basic, upper, max_iter, feas_tol,
 
 
 @njit(cache=True, nogil=True)
-def solve_batch(A, AF, bF, lb, ub, row_val, ke, N, basic0, upper0, max_iter, feas_tol):  # pragma: no cover
-    """LPs ``max N[p] . F(t)``, each from the basis (basic0[p], upper0[p]).
+def solve_batch(A, AF, bF, lb, ub, row_val, ke, N, basic0, upper0, max_iter, feas_tol,
+                Binv0, have0):  # pragma: no cover
+    """LPs ``max N[p] . F(t)``, each from the basis (basic0[p], upper0[p]), whose inverse is
+    Binv0[p] where have0[p] (otherwise factorised).  The final bases' inverses are returned in
+    Binv0 (overwritten).
 
     Returns ``(T, basic, upper, Y, bound, status, pivots)``: tensions (clipped to the box), the
     final bases, their dual maps ``n -> y`` (``Y[p]`` is ``r x 3``), rigorous support upper
@@ -329,8 +331,11 @@ def solve_batch(A, AF, bF, lb, ub, row_val, ke, N, basic0, upper0, max_iter, fea
         for j in range(m):
             c[j] = AF[0, j] * N[p, 0] + AF[1, j] * N[p, 1] + AF[2, j] * N[p, 2]
             up[j] = upper0[p, j]
+        if have0[p]:
+            Binv[:, :] = Binv0[p]
         st, bd, it = _solve_one(A, c, zlo, zhi, row_val, ke, B[p], up, max_iter, feas_tol,
-                                x, pos, Binv, work, rhs, y, w, d, rb)
+                                x, pos, Binv, have0[p], work, rhs, y, w, d, rb)
+        Binv0[p] = Binv
         status[p] = st
         piv[p] = it
         bound[p] = bd + bF[0] * N[p, 0] + bF[1] * N[p, 1] + bF[2] * N[p, 2]
@@ -342,7 +347,7 @@ def solve_batch(A, AF, bF, lb, ub, row_val, ke, N, basic0, upper0, max_iter, fea
                 v = ub[j]
             T[p, j] = v
             U[p, j] = up[j] and pos[j] < 0
-        if st == OPTIMAL:  # Binv is freshly factorised for the final basis
+        if st == OPTIMAL:  # Binv is the final basis' inverse
             for k in range(r):
                 for i in range(r):
                     b = B[p, i]
