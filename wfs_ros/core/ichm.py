@@ -41,7 +41,7 @@ RING_BOUNDS = True  # faces their own vertices' bases cannot settle try their ne
 SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
 WIDTH = 4  # bases kept per vertex
 SEED_WIDTH = 1  # of which from the previous cycle's seeds
-MAX_LOST = 0.5  # warm start keeps the previous triangulation unless more vertices than this lost
+MAX_LOST = 0.1  # warm start keeps the previous triangulation unless more vertices than this lost
 MAX_PIVOTS = 500  # per compiled LP; beyond it the LP goes to the backend
 _KEY = np.int64(1 << 20)  # face key: sorted vertex ids in base 2^20 (fewer than 1M points)
 
