@@ -93,3 +93,29 @@ def test_a_vertex_pushed_inside_is_not_kept_as_a_reflex_corner():
     h = Hull.from_triangles(Q, tri, 1e-9 * 400)
     if h is not None:  # only a correct hull may come back
         _assert_is_hull(h, Q)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_insertion_walking_from_a_visible_face_builds_the_hull(seed):
+    """The ICHM gives each new point the face whose LP found it: the visible region is then
+    found by walking from that face, not by a scan."""
+    P = _points(seed)[::-1].copy()
+    h = Hull.from_qhull(P[:8])
+    for i in range(8, len(P)):
+        f = h.faces()
+        dist = P[i] @ h.N[f].T - h.d[f]
+        start = f[np.argmax(dist)] if dist.max() > 0 else -1
+        clean, _ = h.insert(P, [i], 1e-9 * 400, starts=[start])
+        assert clean
+    _assert_is_hull(h, P)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_build_from_extreme_points_then_insertion(seed):
+    P = _points(seed)
+    _assert_is_hull(Hull.build(P, 1e-9 * 400), P)
+    G = np.round(P / 60.0) * 60.0  # degenerate: falls back to qhull when not clean
+    h = Hull.build(G, 1e-9 * 400)
+    f = h.faces()
+    assert np.max(G @ h.N[f].T - h.d[f]) <= 1e-6
+    assert _volume(G, h.F[f]) == pytest.approx(ConvexHull(G).volume, rel=1e-9)

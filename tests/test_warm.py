@@ -32,17 +32,20 @@ def test_warm_polytopes_within_tol_of_exact_and_cold(model, motion, stride, mode
     rng = np.random.default_rng(5)
     # a stretch of the recording that includes a transition between postures
     qs = motion[380:380 + 60 * stride:stride]
-    n_warm = 0
+    n_warm = n_kept = 0
     for i, q in enumerate(qs):
         cyc = eng.compute(q)
         res = cyc.result
         assert res.status == "ok", res.detail
         assert res.tol_reached <= opts.tol
         n_warm += res.warm
+        n_kept += "previous triangulation kept" in res.detail
         if i % 10 != 9:
             continue
         lp = build_lp(cyc.state, opts)
         cold = compute_wfs(cyc.state, opts)
+        # kept and repaired triangulations do not accumulate vertices from cycle to cycle
+        assert len(res.vertices) <= 1.5 * len(cold.vertices) + 10
         dirs = rng.normal(size=(25, 3))
         for c in dirs / np.linalg.norm(dirs, axis=1)[:, None]:
             exact, _ = support_lp(lp, c)
@@ -53,6 +56,8 @@ def test_warm_polytopes_within_tol_of_exact_and_cold(model, motion, stride, mode
         # the outer bound of the warm run also holds
         assert np.all(res.support >= res.offsets - 1e-9)
     assert n_warm >= len(qs) - 2  # cold only at the start (and on a large jump)
+    if stride == 1:  # at human speed most cycles repair the previous triangulation (measured ~3/4)
+        assert n_kept >= 0.4 * n_warm, (n_kept, n_warm)
 
 
 def test_large_jump_starts_cold(model, motion):

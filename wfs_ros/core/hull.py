@@ -60,13 +60,34 @@ class Hull:
         return h
 
     @classmethod
-    def from_qhull(cls, P: np.ndarray) -> "Hull":
-        """qhull's triangulated hull of the points (QhullError if degenerate)."""
+    def build(cls, P: np.ndarray, eps: float) -> "Hull":
+        """Hull of the points: qhull over the (up to six) axis-extreme points, then the others
+        inserted one by one (about half of qhull's time on a few hundred points); qhull over
+        all of them if that is not clean."""
+        ext = np.unique(np.concatenate([np.argmin(P, axis=0), np.argmax(P, axis=0)]))
+        if len(ext) >= 4:
+            try:
+                h = cls.from_qhull(P, ext)
+            except QhullError:
+                h = None
+            if h is not None:
+                rest = np.setdiff1d(np.arange(len(P)), ext)
+                if h.insert(P, rest, eps)[0]:
+                    return h
+        return cls.from_qhull(P)
+
+    @classmethod
+    def from_qhull(cls, P: np.ndarray, ids: np.ndarray | None = None) -> "Hull":
+        """qhull's triangulated hull of the points P[ids] (all by default); QhullError if
+        degenerate.  Vertex ids index P."""
+        X = P if ids is None else P[ids]
         try:
-            q = ConvexHull(P)
+            q = ConvexHull(X)
         except QhullError:
-            q = ConvexHull(P, qhull_options="Qt Q12")
+            q = ConvexHull(X, qhull_options="Qt Q12")
         tri = q.simplices.astype(np.int64).copy()
+        if ids is not None:
+            tri = np.asarray(ids, np.int64)[tri]
         normals = q.equations[:, :3].copy()
         a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
         flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), normals) < 0
@@ -124,10 +145,13 @@ class Hull:
             b[:cap] = a
             setattr(self, name, b)
 
-    def insert(self, P: np.ndarray, ids, eps: float) -> tuple[bool, int]:
+    def insert(self, P: np.ndarray, ids, eps: float, starts=None) -> tuple[bool, int]:
         """Inserts the points P[ids] in order.  Returns (clean, number that became vertices);
-        not clean means an update failed and the hull must be rebuilt."""
+        not clean means an update failed and the hull must be rebuilt.  ``starts``: per point a
+        face it is expected to see (the face whose LP found it), or -1."""
         ids = np.ascontiguousarray(ids, dtype=np.int64)
+        starts = (np.full(len(ids), -1, np.int64) if starts is None
+                  else np.ascontiguousarray(starts, dtype=np.int64))
         if self._nxt is None or len(self._nxt) < len(P):  # scratch, left all -1 by the kernel
             self._nxt = np.full(2 * len(P) + 64, -1, np.int64)
             self._prv = np.full(2 * len(P) + 64, -1, np.int64)
@@ -138,7 +162,7 @@ class Hull:
                 self._mark = np.full(len(self.F), -1, np.int64)
             code, nf, k, c = _insert_many(P, ids[done:], self.F, self.NB, self.N, self.d, self.alive,
                                           self.final, self.sup, self.nf, eps, self._mark, self._nxt,
-                                          self._prv)
+                                          self._prv, starts[done:])
             self.nf = nf
             done += k
             count += c
@@ -340,12 +364,14 @@ def _flip_reflex(F, NB, N, d, nf, P, eps, max_flips):  # pragma: no cover - comp
 
 
 @njit(cache=True, nogil=True)
-def _insert_many(P, ids, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv):  # pragma: no cover
+def _insert_many(P, ids, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv, starts):  # pragma: no cover
     """Inserts P[ids] in order until done, a failure or a full face table.  Returns
     (last code, face count, points processed, points that became vertices)."""
     count = 0
+    vis = np.empty(F.shape[0], np.int64)
     for i in range(ids.shape[0]):
-        code, nf2 = _insert(P, ids[i], F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv)
+        code, nf2 = _insert(P, ids[i], F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv,
+                            starts[i], vis)
         if code == FULL:
             return FULL, nf, i, count
         if code == FAILED:
@@ -357,47 +383,64 @@ def _insert_many(P, ids, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv
 
 
 @njit(cache=True, nogil=True)
-def _insert(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv):  # pragma: no cover
-    """Beneath-beyond insertion of point pid.  Returns (code, new face count)."""
+def _insert(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv, start, vis):  # pragma: no cover
+    """Beneath-beyond insertion of point pid.  The faces it sees are found by a walk over
+    neighbours from ``start`` when that face sees it, else by a scan.  Returns (code, face count)."""
     px, py, pz = P[pid, 0], P[pid, 1], P[pid, 2]
     count = 0
-    for f in range(nf):
-        if alive[f] and N[f, 0] * px + N[f, 1] * py + N[f, 2] * pz - d[f] > eps:
-            mark[f] = pid
-            count += 1
+    if (start >= 0 and alive[start]
+            and N[start, 0] * px + N[start, 1] * py + N[start, 2] * pz - d[start] > eps):
+        mark[start] = pid
+        vis[0] = start
+        count = 1
+        i = 0
+        while i < count:
+            f = vis[i]
+            i += 1
+            for e in range(3):
+                g = NB[f, e]
+                if mark[g] != pid and alive[g] and N[g, 0] * px + N[g, 1] * py + N[g, 2] * pz - d[g] > eps:
+                    mark[g] = pid
+                    vis[count] = g
+                    count += 1
+    else:
+        for f in range(nf):
+            if alive[f] and N[f, 0] * px + N[f, 1] * py + N[f, 2] * pz - d[f] > eps:
+                mark[f] = pid
+                vis[count] = f
+                count += 1
     if count == 0:
         return INSIDE, nf
     # horizon: edges of visible faces whose neighbour is not visible
     H = 0
-    for f in range(nf):
-        if alive[f] and mark[f] == pid:
-            for e in range(3):
-                g = NB[f, e]
-                if mark[g] != pid:
-                    H += 1
+    for q in range(count):
+        f = vis[q]
+        for e in range(3):
+            g = NB[f, e]
+            if mark[g] != pid:
+                H += 1
     if nf + H > F.shape[0]:
-        for f in range(nf):
-            if mark[f] == pid:
-                mark[f] = -1
+        for q in range(count):
+            mark[vis[q]] = -1
         return FULL, nf
     ha = np.empty(H, np.int64)
     hb = np.empty(H, np.int64)
     hg = np.empty(H, np.int64)
     k = 0
     ok = True
-    for f in range(nf):
-        if alive[f] and mark[f] == pid:
-            for e in range(3):
-                g = NB[f, e]
-                if mark[g] != pid:
-                    a = F[f, e]
-                    b = F[f, (e + 1) % 3]
-                    if nxt[a] >= 0:
-                        ok = False  # a vertex starts two horizon edges: not a simple cycle
-                    nxt[a] = k
-                    prv[b] = k
-                    ha[k], hb[k], hg[k] = a, b, g
-                    k += 1
+    for q in range(count):
+        f = vis[q]
+        for e in range(3):
+            g = NB[f, e]
+            if mark[g] != pid:
+                a = F[f, e]
+                b = F[f, (e + 1) % 3]
+                if nxt[a] >= 0:
+                    ok = False  # a vertex starts two horizon edges: not a simple cycle
+                nxt[a] = k
+                prv[b] = k
+                ha[k], hb[k], hg[k] = a, b, g
+                k += 1
     # the horizon must be one simple cycle through all H edges
     if ok:
         k = 0
@@ -448,9 +491,8 @@ def _insert(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv):  #
                     NB[g, e] = f
             NB[f, 1] = nf + nxt[hb[k]]  # across b -> p: the new face starting at b
             NB[f, 2] = nf + prv[ha[k]]  # across p -> a: the new face ending at a
-        for f in range(nf):
-            if mark[f] == pid:
-                alive[f] = False
+        for q in range(count):
+            alive[vis[q]] = False
     for k in range(H):
         nxt[ha[k]] = -1
         prv[hb[k]] = -1

@@ -6,16 +6,19 @@ final; the method stops when every face of the hull is final.  The hull is then 
 approximation of the true set whose every face lies within ``tol`` of the true boundary, and
 ``{F : n_f . F <= support_f}`` over the same faces is an outer one.
 
-With a backend that reports simplex bases (HiGHS), each vertex keeps the bases that produced
-it, and three things follow (:mod:`.basis`, :mod:`.simplex`):
+With a backend that reports simplex bases (HiGHS), each vertex keeps the basis that produced
+it, and (:mod:`.basis`, :mod:`.simplex`, :mod:`.hull`):
 
 * a face is first tested without an LP: the bases of its vertices (then of their neighbours)
   give rigorous weak-duality upper bounds on its support;
 * the LP of a face the bounds cannot settle starts from the basis that bounded it best and is
   solved by a compiled primal simplex (a few pivots); only the first LP of a cold run (which
   needs a phase 1) and any LP the compiled simplex gives up on go to the backend;
-* warm start: the previous cycle's bases (``seeds``), re-evaluated with the new matrices, give
-  the initial vertices.
+* the hull is a compiled triangulation updated point by point (beneath-beyond), not rebuilt;
+* warm start: the previous cycle's bases (``seeds``), re-evaluated with the new matrices in one
+  compiled pass, give the initial points, and the previous triangulation over them is kept
+  (vertices whose basis is lost are re-solved or removed, non-convex edges flipped) when that
+  repair is clean; otherwise qhull builds the hull of the seed points.
 
 The guarantee is the same in every case: inner points are primal feasible tension vectors, and
 a face is final only on a rigorous upper bound of its support (or the backend's LP value).
@@ -421,7 +424,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
         return res
     try:
         if H is None:
-            H = Hull.from_qhull(V.P[: V.n])
+            H = Hull.build(V.P[: V.n], V.eps())
     except QhullError as exc:
         return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0])
 
@@ -459,7 +462,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                 status = ITERATION_CAP
                 break
             sup_u = known
-            new_ids = np.zeros(0, np.int64)
+            new_ids = new_from = np.zeros(0, np.int64)
             if len(ask):
                 st = start[first[ask]] if start is not None else None
                 if st is not None and np.any(st < 0):
@@ -472,6 +475,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                 vid, new = V.add(F, T, bids if use_bases else None)
                 sup_u[ask] = sup
                 new_ids = vid[new]
+                new_from = todo[first[ask][new]]  # the face whose LP found each new point
                 for i, v in zip(first[ask].tolist(), sup.tolist()):
                     memo[rn[i].tobytes()] = v
             s = sup_u[inv]
@@ -479,7 +483,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
             H.final[todo[fin]] = True
             H.sup[todo[fin]] = s[fin]
             if len(new_ids):
-                ok_ins, n_ins = H.insert(V.P[: V.n], new_ids, V.eps())
+                ok_ins, n_ins = H.insert(V.P[: V.n], new_ids, V.eps(), new_from)
                 if not ok_ins:  # an update that was not clean: qhull over all points, then go on
                     try:
                         H = Hull.from_qhull(V.P[: V.n])
