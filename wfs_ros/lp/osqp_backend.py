@@ -58,7 +58,7 @@ def _interpret(res, n_var) -> LPSolution:
 
 
 class OsqpBackend(LPBackend):
-    accuracy = 1e-5  # ADMM to eps 1e-4 (polished): points are good to ~1e-5 of the set's size
+    accuracy = 2e-4  # ADMM to eps 1e-4 (polished): points nearer than ~2e-4 of the set's size are one
     name = "osqp"
 
     def __init__(self, **settings):

@@ -13,7 +13,7 @@ from ..core.constraints import ellipse_measure
 from ..core.exact import ray_lp
 from ..lp import GeneralLP, make_backend
 from ..models.base import NAMED_DIRECTIONS, PAPER_POSTURES_DEG
-from .effort import SOURCE_NAMES, EffortStats, MinEffortQP
+from .effort import ACCEPT_TOL_N, SOURCE_NAMES, EffortStats, MinEffortQP
 from .rays import rays_through_halfspaces, sphere_grid
 
 #: polytopes computed per posture: the three constraint modes and the disloc mode with the
@@ -253,7 +253,7 @@ def run_model(key: str, spec: str, resolution_deg: float, tol: float, qp_solver:
     numbers["min_effort"] = {
         "solver": qp_solver,
         "objective": "sum_i (t_i / max(t_max_i, 1 N))^2",
-        "accept_tol_N": 1e-2,
+        "accept_tol_N": ACCEPT_TOL_N,
         "per_polytope": {k: s.to_dict() for k, s in effort_stats.items()},
         "sources": SOURCE_NAMES,
     }

@@ -30,6 +30,10 @@ import numpy as np
 import scipy.sparse as sp
 
 SRC_OSQP, SRC_HIGHS, SRC_LP = 0, 1, 2
+# Largest constraint residual (N, or N m for equilibrium rows) of an accepted QP answer.  A vertex
+# force can sit on a corner of the inscribed GH polygon (ellipse measure exactly 1): a looser
+# tolerance (1e-2 N was measured to do it) lets an ADMM answer put the JRF just outside the ellipse.
+ACCEPT_TOL_N = 1e-5
 SOURCE_NAMES = {SRC_OSQP: "osqp", SRC_HIGHS: "highs_qp", SRC_LP: "lp_fallback"}
 QP_SOLVERS = ("osqp+highs", "osqp", "highs")
 
@@ -57,7 +61,7 @@ class EffortStats:
 class MinEffortQP:
     """Minimum-effort QP of one polytope (one :class:`~wfs_ros.core.problem.LPData`)."""
 
-    def __init__(self, lp, solver: str = "osqp+highs", accept_tol: float = 1e-2,
+    def __init__(self, lp, solver: str = "osqp+highs", accept_tol: float = ACCEPT_TOL_N,
                  osqp_eps: float = 1e-5, osqp_max_iter: int = 1000):
         if solver not in QP_SOLVERS:
             raise ValueError(f"qp solver must be one of {QP_SOLVERS}, got {solver!r}")
