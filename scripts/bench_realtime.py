@@ -45,7 +45,8 @@ def replay(model, Q, opts):
     for q in Q:
         c = eng.compute(q)
         rows.append((c.timings["matrices"], c.timings["constraints"], c.timings["ichm"], c.timings["total"],
-                     c.result.lp_count, c.result.warm, c.result.status))
+                     c.result.lp_count, c.result.warm, c.result.status,
+                     "previous triangulation kept" in c.result.detail))
     return rows
 
 
@@ -62,6 +63,9 @@ def summarize(rows):
         "constraints_p50_ms": pct(a[:, 1], 50) * ms,
         "ichm_p50_ms": pct(w[:, 2], 50) * ms, "ichm_p99_ms": pct(w[:, 2], 99) * ms,
         "lp_p50": pct(w[:, 4], 50), "lp_p99": pct(w[:, 4], 99),
+        "kept_triangulation_share": float(np.mean([r[7] for r in rows if r[5]])) if warm.any() else 0.0,
+        "ichm_p50_ms_kept": pct(a[np.array([r[7] for r in rows])][:, 2], 50) * ms,
+        "ichm_p50_ms_rebuilt": pct(a[warm & ~np.array([r[7] for r in rows])][:, 2], 50) * ms,
     }
 
 
@@ -142,6 +146,8 @@ def main(argv=None):
         if pc is not None:
             entry["pycapacity_p50_ms"] = float(np.median(pc) * 1e3)
             entry["speedup_warm_vs_pycapacity"] = entry["pycapacity_p50_ms"] / entry["speed_1x"]["total_p50_ms"]
+            # pycapacity gets the matrices: its like-for-like counterpart is our ICHM step alone
+            entry["speedup_warm_ichm_vs_pycapacity"] = entry["pycapacity_p50_ms"] / entry["speed_1x"]["ichm_p50_ms"]
             entry["speedup_cold_vs_pycapacity"] = entry["pycapacity_p50_ms"] / entry["cold_p50_ms"]
         osq = cold_times(model, Q, opts.with_(lp="osqp"), args.osqp_samples)
         entry["osqp_cold_p50_ms"] = float(np.median(osq[:, 0]) * 1e3)
@@ -157,12 +163,14 @@ def main(argv=None):
             s = e[sp]
             print(f"{name:10s} {sp[6:]:>5s} {s['total_p50_ms']:8.2f}ms {s['total_p99_ms']:6.2f}ms {s['total_max_ms']:6.2f}ms "
                   f"{s['ichm_p50_ms']:7.2f}ms {s['matrices_p50_ms']:7.3f}ms {s['lp_p50']:8.0f} {s['cycles']:7d}")
+            print(f"{'':10s} {'':5s} warm cycles keeping the previous triangulation {100 * s['kept_triangulation_share']:.0f} %: "
+                  f"ICHM p50 {s['ichm_p50_ms_kept']:.2f} ms; rebuilt hull: {s['ichm_p50_ms_rebuilt']:.2f} ms")
     for name, e in report["models"].items():
         print(f"{name}: cold p50 {e['cold_p50_ms']:.1f} ms ({e['cold_lp_p50']:.0f} LPs, {e['cold_faces_p50']:.0f} faces), "
               f"OSQP cold p50 {e['osqp_cold_p50_ms']:.0f} ms ({e['osqp_cold_lp_p50']:.0f} LPs)")
         if "pycapacity_p50_ms" in e:
-            print(f"{name}: pycapacity p50 {e['pycapacity_p50_ms']:.0f} ms -> warm is {e['speedup_warm_vs_pycapacity']:.0f}x faster, "
-                  f"cold {e['speedup_cold_vs_pycapacity']:.1f}x")
+            print(f"{name}: pycapacity p50 {e['pycapacity_p50_ms']:.0f} ms -> warm cycle is {e['speedup_warm_vs_pycapacity']:.0f}x "
+                  f"faster (warm ICHM step alone {e['speedup_warm_ichm_vs_pycapacity']:.0f}x), cold {e['speedup_cold_vs_pycapacity']:.1f}x")
         s = e["speed_1x"]
         checks = [("warm p50 <= 2 ms", s["total_p50_ms"], TARGETS["warm_p50_ms"]),
                   ("warm p99 <= 10 ms", s["total_p99_ms"], TARGETS["warm_p99_ms"]),

@@ -18,6 +18,7 @@ implemented here, bounds the compression magnitude: ``-D t <= f_max``, i.e. ``-F
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
@@ -26,6 +27,12 @@ POLYGON_KINDS = ("inscribed", "circumscribed")
 
 
 def ellipse_polygon(ratio_y: float, ratio_z: float, sides: int, kind: str = "inscribed"):
+    """See :func:`_ellipse_polygon`; the arrays are cached (read-only): limits are rebuilt every cycle."""
+    return _ellipse_polygon(float(ratio_y), float(ratio_z), int(sides), str(kind))
+
+
+@lru_cache(maxsize=64)
+def _ellipse_polygon(ratio_y: float, ratio_z: float, sides: int, kind: str = "inscribed"):
     """Half-planes ``cos(th_j) s_y + sin(th_j) s_z <= mu_j`` approximating the ellipse
     ``(s_y / ratio_y)^2 + (s_z / ratio_z)^2 <= 1`` of admissible shear/compression ratios.
 
@@ -45,7 +52,7 @@ def ellipse_polygon(ratio_y: float, ratio_z: float, sides: int, kind: str = "ins
         th = 2.0 * np.pi * np.arange(sides) / sides
         c, s = np.cos(th), np.sin(th)
         mu = np.sqrt((a * c) ** 2 + (b * s) ** 2)  # support function of the ellipse
-        return mu, c, s
+        return _frozen(mu, c, s)
     phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
     py, pz = a * np.cos(phi), b * np.sin(phi)
     ey, ez = np.roll(py, -1) - py, np.roll(pz, -1) - pz
@@ -53,7 +60,13 @@ def ellipse_polygon(ratio_y: float, ratio_z: float, sides: int, kind: str = "ins
     norm = np.hypot(ny, nz)
     ny, nz = ny / norm, nz / norm
     mu = ny * py + nz * pz
-    return mu, ny, nz
+    return _frozen(mu, ny, nz)
+
+
+def _frozen(*arrays):
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
 
 
 class Maps(Protocol):

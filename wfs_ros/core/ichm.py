@@ -56,10 +56,13 @@ def initial_directions() -> np.ndarray:
     return np.vstack([axes, diag / np.sqrt(3.0)])
 
 
-def _grow(a: np.ndarray, need: int, fill=0) -> np.ndarray:
+def _grow(a: np.ndarray, need: int, fill=None) -> np.ndarray:
+    """``a`` with room for ``need`` rows (doubling); new rows are ``fill`` (uninitialised if None:
+    rows are only read once written)."""
     if len(a) >= need:
         return a
-    out = np.full((max(need, 2 * len(a)),) + a.shape[1:], fill, dtype=a.dtype)
+    shape = (max(need, 2 * len(a)),) + a.shape[1:]
+    out = np.empty(shape, dtype=a.dtype) if fill is None else np.full(shape, fill, dtype=a.dtype)
     out[: len(a)] = a
     return out
 
@@ -67,7 +70,7 @@ def _grow(a: np.ndarray, need: int, fill=0) -> np.ndarray:
 class _Store:
     """Points found so far, their tensions, their bases and the LP bookkeeping."""
 
-    def __init__(self, lp, backend, use_bases: bool, pivots: bool, warm: bool):
+    def __init__(self, lp, backend, use_bases: bool, pivots: bool, warm: bool, seeds=None):
         self.lp, self.backend, self.warm = lp, backend, warm
         self.use_bases = use_bases
         self.pivots = pivots and use_bases
@@ -88,12 +91,13 @@ class _Store:
             self.row_val = np.concatenate([lp.b_eq, lp.h]).astype(float)
             self.ke = ev.k_eq
             self.AF = np.ascontiguousarray(lp.A_F)
-            self.Bb = np.zeros((512, r), np.int64)
-            self.Bu = np.zeros((512, m), bool)
-            self.Bc = np.zeros((512, 3))
-            self.D = np.zeros((512, r + m, 3))
-            self.Binv = np.zeros((512, r, r))  # basis inverse, where known (hasB)
-            self.hasB = np.zeros(512, bool)
+            cap = 2 * (len(seeds) if seeds is not None else 0) + 256
+            self.Bb = np.empty((cap, r), np.int64)
+            self.Bu = np.empty((cap, m), bool)
+            self.Bc = np.empty((cap, 3))
+            self.D = np.empty((cap, r + m, 3))
+            self.Binv = np.empty((cap, r, r))  # basis inverse, where known (hasB)
+            self.hasB = np.zeros(cap, bool)
             self.nb = 0
             self.VB = np.full((256, WIDTH), -1, np.int64)  # vertex -> basis ids
 
@@ -107,7 +111,7 @@ class _Store:
         need = self.nb + k
         self.Bb, self.Bu, self.Bc, self.D = (_grow(self.Bb, need), _grow(self.Bu, need),
                                              _grow(self.Bc, need), _grow(self.D, need))
-        self.Binv, self.hasB = _grow(self.Binv, need), _grow(self.hasB, need)
+        self.Binv, self.hasB = _grow(self.Binv, need), _grow(self.hasB, need, fill=False)
         ids = np.arange(self.nb, need)
         self.Bb[ids], self.Bu[ids], self.Bc[ids], self.D[ids] = basic, upper, c, D
         if Binv is not None:
@@ -396,7 +400,8 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     t0 = time.perf_counter()
     use_bases = bool(getattr(backend, "provides_basis", False))
     warm = seeds is not None and len(seeds) > 0 and use_bases
-    V = _Store(lp, backend, use_bases, pivots=getattr(backend, "allow_pivots", True), warm=warm)
+    V = _Store(lp, backend, use_bases, pivots=getattr(backend, "allow_pivots", True), warm=warm,
+               seeds=seeds if warm else None)
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
     H = V.seed(seeds, tol) if warm else None
     kept = H is not None
