@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from wfs_ros.core import WFSOptions, build_lp, compute_wfs  # noqa: E402
 from wfs_ros.core.engine import CapacityEngine  # noqa: E402
+from wfs_ros.core.ichm import PHASES  # noqa: E402
 from wfs_ros.models import load_model  # noqa: E402
 from wfs_ros.playback import bundled_recording  # noqa: E402
 from wfs_ros.playback.bag import read_joint_states  # noqa: E402
@@ -46,7 +47,8 @@ def replay(model, Q, opts):
         c = eng.compute(q)
         rows.append((c.timings["matrices"], c.timings["constraints"], c.timings["ichm"], c.timings["total"],
                      c.result.lp_count, c.result.warm, c.result.status,
-                     "previous triangulation kept" in c.result.detail))
+                     "previous triangulation kept" in c.result.detail, dict(c.result.phases),
+                     c.timings["capacities"]))
     return rows
 
 
@@ -66,6 +68,10 @@ def summarize(rows):
         "kept_triangulation_share": float(np.mean([r[7] for r in rows if r[5]])) if warm.any() else 0.0,
         "ichm_p50_ms_kept": pct(a[np.array([r[7] for r in rows])][:, 2], 50) * ms,
         "ichm_p50_ms_rebuilt": pct(a[warm & ~np.array([r[7] for r in rows])][:, 2], 50) * ms,
+        "capacities_p50_ms": pct([r[9] for r in rows], 50) * ms,
+        "profile_p50_ms": {kind: {ph: pct([r[8].get(ph, 0.0) for r in rows if r[5] and r[7] == keep], 50) * ms
+                                  for ph in PHASES}
+                           for kind, keep in (("kept", True), ("rebuilt", False))},
     }
 
 
@@ -165,6 +171,12 @@ def main(argv=None):
                   f"{s['ichm_p50_ms']:7.2f}ms {s['matrices_p50_ms']:7.3f}ms {s['lp_p50']:8.0f} {s['cycles']:7d}")
             print(f"{'':10s} {'':5s} warm cycles keeping the previous triangulation {100 * s['kept_triangulation_share']:.0f} %: "
                   f"ICHM p50 {s['ichm_p50_ms_kept']:.2f} ms; rebuilt hull: {s['ichm_p50_ms_rebuilt']:.2f} ms")
+    for name, e in report["models"].items():
+        s = e["speed_1x"]
+        print(f"{name}, 1x, warm cycles: p50 per step (ms): matrices {s['matrices_p50_ms']:.2f}, "
+              f"constraints {s['constraints_p50_ms']:.2f}, capacities {s['capacities_p50_ms']:.2f}; ICHM phases:")
+        for kind, prof in s["profile_p50_ms"].items():
+            print(f"    {kind:8s} " + "  ".join(f"{ph} {v:.2f}" for ph, v in prof.items()))
     for name, e in report["models"].items():
         print(f"{name}: cold p50 {e['cold_p50_ms']:.1f} ms ({e['cold_lp_p50']:.0f} LPs, {e['cold_faces_p50']:.0f} faces), "
               f"OSQP cold p50 {e['osqp_cold_p50_ms']:.0f} ms ({e['osqp_cold_lp_p50']:.0f} LPs)")

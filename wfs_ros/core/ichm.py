@@ -40,6 +40,7 @@ from .result import (DEGENERATE, GH_INFEASIBLE, INFEASIBLE as R_INFEASIBLE, ITER
 from .simplex import OPTIMAL as PIVOT_OK
 from .simplex import solve_batch
 
+PHASES = ("seed", "start", "bounds", "lps", "insert", "finish")  # see WFSResult.phases
 RING_BOUNDS = True  # faces their own vertices' bases cannot settle try their neighbours' bases
 SEED_GAP = 1.0  # seeds kept: within this fraction of tol of the support along their direction
 WIDTH = 4  # bases kept per vertex
@@ -403,7 +404,16 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     V = _Store(lp, backend, use_bases, pivots=getattr(backend, "allow_pivots", True), warm=warm,
                seeds=seeds if warm else None)
     gh = bool(lp.G.size) if gh_constrained is None else gh_constrained
+    phases = dict.fromkeys(PHASES, 0.0)  # seconds per phase of this run (the benchmark's profile)
+    clock = [t0]
+
+    def lap(name):
+        now = time.perf_counter()
+        phases[name] += now - clock[0]
+        clock[0] = now
+
     H = V.seed(seeds, tol) if warm else None
+    lap("seed")
     kept = H is not None
     if H is None and V.failure is None and not V.infeasible and (not warm or not _full_rank(V)):
         D0 = initial_directions()
@@ -433,6 +443,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
     except QhullError as exc:
         return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0])
 
+    lap("start")
     memo: dict[bytes, float] = {}  # rounded normal -> support found by its LP
     status = OK
     n_certified = 0
@@ -449,6 +460,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
             inc_ptr, inc_face = _incidence(S, H.alive, nf, V.n)
             ub, best = _face_bounds(S, todo, normals, offsets + tol, V.VB[: V.n], V.D, lp.lb, lp.ub,
                                     V.row_val, V.A, lp.b_F, V.ke, inc_ptr, inc_face, RING_BOUNDS, warm)
+            lap("bounds")
             settled = ub - offsets <= tol
             H.final[todo[settled]] = True
             H.sup[todo[settled]] = ub[settled]
@@ -483,6 +495,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                 new_from = todo[first[ask][new]]  # the face whose LP found each new point
                 for i, v in zip(first[ask].tolist(), sup.tolist()):
                     memo[rn[i].tobytes()] = v
+            lap("lps")
             s = sup_u[inv]
             fin = s - offsets <= tol
             H.final[todo[fin]] = True
@@ -496,6 +509,7 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
                         return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
                     kept = False
                 added = n_ins > 0 or not ok_ins
+            lap("insert")
             if not fin.all() and not added:
                 stale = True  # a known point lies beyond a face: the hull missed it
         if not added:
@@ -507,7 +521,10 @@ def ichm(lp, backend, tol: float = 1.0, max_lps: int = 20000, options=None,
             except QhullError as exc:
                 return _empty(DEGENERATE, V.lp_count, t0, tol, f"qhull: {exc}".splitlines()[0], warm)
             kept = False
+    lap("lps")
     res = finish(lp, H, V, status, t0, tol, options, warm=warm)
+    lap("finish")
+    res.phases = phases
     if use_bases:
         res.detail = (f"{n_certified} faces certified by basis bounds; {V.lp_count} LPs "
                       f"({V.backend_lps} by {getattr(backend, 'name', 'the backend')}, "

@@ -70,6 +70,10 @@ class WFSResult:
     lp: object = None  # LPData used (for exact queries)
     backend: object = None  # LP backend used (for exact queries)
     bases: list = field(default_factory=list)  # simplex bases of the vertices (warm-start seeds)
+    # seconds per ICHM phase: seed (warm: re-evaluate bases, repair the triangulation), start
+    # (initial LPs, fresh hull), bounds (basis-bound certification), lps (face LPs and their
+    # bookkeeping), insert (new points into the hull), finish (result assembly)
+    phases: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
