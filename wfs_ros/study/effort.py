@@ -34,6 +34,7 @@ SRC_OSQP, SRC_HIGHS, SRC_LP = 0, 1, 2
 # force can sit on a corner of the inscribed GH polygon (ellipse measure exactly 1): a looser
 # tolerance (1e-2 N was measured to do it) lets an ADMM answer put the JRF just outside the ellipse.
 ACCEPT_TOL_N = 1e-5
+QP_ITERATION_LIMIT = 20000
 SOURCE_NAMES = {SRC_OSQP: "osqp", SRC_HIGHS: "highs_qp", SRC_LP: "lp_fallback"}
 QP_SOLVERS = ("osqp+highs", "osqp", "highs")
 
@@ -99,6 +100,9 @@ class MinEffortQP:
 
         h = highspy.Highs()
         h.setOptionValue("output_flag", False)
+        # HiGHS' active-set QP can cycle on these degenerate QPs (measured: a MoBL-ARMS vertex never
+        # returned); a capped solve that does not finish falls back to the vertex' LP tensions
+        h.setOptionValue("qp_iteration_limit", QP_ITERATION_LIMIT)
         inf = highspy.kHighsInf
         model = highspy.HighsLp()
         model.num_col_, model.num_row_ = self.m, self._A.shape[0]

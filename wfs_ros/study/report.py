@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .analysis import CONSTRAINED, P4_EXPECTED, TABLE2_COLUMNS
+from .effort import QP_ITERATION_LIMIT
 
 PAPER_MODE = {"disloc": "ON / OFF", "disloc+comp": "ON / ON"}
 
@@ -269,11 +270,15 @@ def render(runs, skipped: dict, paper: dict, meta: dict) -> str:
 
     # ---- QP stats
     w("## Minimum-effort QP\n")
+    tol_n = runs[0].numbers["min_effort"]["accept_tol_N"] if runs else float("nan")
     w("Tolerance: an answer is accepted when every constraint (force equality, equilibrium, bounds, GH rows) holds "
-      "within 0.01 N (N m for the equilibrium rows) and its effort does not exceed that of the vertex's LP tensions. "
+      f"within {tol_n:g} N (N m for the equilibrium rows) and its effort does not exceed that of the vertex's LP "
+      "tensions (a looser 1e-2 N let an ADMM answer put a constrained vertex's JRF just outside the ellipse). "
       "OSQP: set up once per polytope, l/u updated per vertex, warm start (primal = LP tensions, dual = previous "
       "vertex), eps 1e-5, 1000 iterations, polishing.  At a WFS vertex the QP's feasible set has no interior, and "
-      "OSQP rarely converges there; HiGHS' active-set QP solves the rest exactly.\n")
+      "OSQP rarely converges there; HiGHS' active-set QP (capped at "
+      f"{QP_ITERATION_LIMIT} iterations: it can cycle on these degenerate QPs) solves the rest; a vertex neither "
+      "solves keeps its LP tensions (LP fallback).\n")
     w("| model | polytope | vertices | OSQP accepted | HiGHS QP | LP fallback | max residual (N) |")
     w("|---|---|---|---|---|---|---|")
     for r in runs:
