@@ -14,7 +14,7 @@ For a basis and (possibly new) matrices:
   ``UB(n) >= max n . F(t)``, valid whatever ``y`` is (inequality duals are clipped to >= 0),
   and exact when the basis is optimal for ``n``.
 
-Both are evaluated for many bases and faces at once with batched numpy linear algebra.
+Both are evaluated for many bases and faces at once in compiled kernels.
 """
 from __future__ import annotations
 
@@ -79,38 +79,13 @@ class BasisEvaluator:
         self.C = np.vstack([lp.A_F.T, np.zeros((self.r, 3))])  # objective n -> C n over z
         self.scale = max(1.0, float(np.max(np.abs(lp.ub))))
 
-    def evaluate(self, bases):
-        """Returns ``(feasible (K,), t (K, m), Y (K, r, 3))`` for the bases.
-
-        Only the tight rows and the basic tensions form the square system to solve (the basic
-        row activities follow); a compiled kernel solves each basis' small system (Gaussian
-        elimination with partial pivoting) for the primal point and the three dual columns."""
-        K, r, m = len(bases), self.r, self.lp.m
-        if K == 0:
-            return np.zeros(0, bool), np.zeros((0, m)), np.zeros((0, r, 3))
-        lp = self.lp
-        if not isinstance(bases, BasisSet):
-            bases = BasisSet.of(bases, m)
-        basic, upper = bases.basic, np.ascontiguousarray(bases.upper)
-        row_val = np.concatenate([lp.b_eq, lp.h])
-        t, Y, ok = _evaluate_kernel(np.ascontiguousarray(self.A_all), np.ascontiguousarray(lp.A_F),
-                                    lp.lb, lp.ub, row_val, basic, upper)
-        eps = 1e-7 * self.scale
-        feas = ok & np.all(np.isfinite(t), axis=1)
-        feas &= np.all(t >= lp.lb - eps, axis=1) & np.all(t <= lp.ub + eps, axis=1)
-        t = np.clip(t, lp.lb, lp.ub)
-        if self.k_eq:
-            feas &= np.max(np.abs(t @ lp.A_eq.T - lp.b_eq), axis=1) <= 1e-9 * self.scale
-        if lp.G.size:
-            feas &= np.max(t @ lp.G.T - lp.h, axis=1) <= 1e-9 * self.scale
-        return feas, t, Y
-
     def seed_points(self, bases: "BasisSet", gap_tol: float):
         """Warm-start evaluation in one compiled pass: for each basis its primal point, whether it
         is feasible and (by its own dual bound along the direction that produced it) within
         ``gap_tol`` of the support there, and its dual table.
 
-        Returns ``(keep (K,), t (K, m), F (K, 3), D (K, r + m, 3))``."""
+        Returns ``(keep (K,), t (K, m), F (K, 3), D (K, r + m, 3), gap (K,))``; ``gap`` is the
+        bound minus the point's value along the basis' direction (inf where not feasible)."""
         lp = self.lp
         row_val = np.concatenate([lp.b_eq, lp.h]).astype(float)
         return _seed_kernel(np.ascontiguousarray(self.A_all), np.ascontiguousarray(lp.A_F),
@@ -125,160 +100,6 @@ class BasisEvaluator:
         Reduced costs of the tensions before clipping are ``(A_F^T - A_all^T Y) n``."""
         return _dual_table_kernel(np.ascontiguousarray(Y), np.ascontiguousarray(self.A_all),
                                   np.ascontiguousarray(self.lp.A_F))
-
-    def upper_bounds(self, D: np.ndarray, N: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
-        """Rigorous upper bounds of ``max n_p . F`` for pairs (dual table ``D[ids[p]]``, normal ``N[p]``)."""
-        lp = self.lp
-        if ids is None:
-            ids = np.arange(len(D))
-        G = lp.G if lp.G.size else np.zeros((0, lp.m))
-        return _bounds_kernel(np.ascontiguousarray(D), np.ascontiguousarray(ids, dtype=np.int64),
-                              np.ascontiguousarray(N, dtype=float), lp.lb, lp.ub, lp.b_eq,
-                              np.ascontiguousarray(lp.h, dtype=float), np.ascontiguousarray(G),
-                              np.ascontiguousarray(lp.b_F, dtype=float), self.k_eq)
-
-
-@njit(cache=True, nogil=True)
-def _bounds_kernel(D, ids, N, lb, ub, beq, h, G, bF, ke):  # pragma: no cover - compiled
-    P = ids.shape[0]
-    m = lb.shape[0]
-    r = D.shape[1] - m
-    nin = r - ke
-    out = np.empty(P)
-    y = np.empty(r)
-    rb = np.empty(m)
-    for p in range(P):
-        k = ids[p]
-        n0, n1, n2 = N[p, 0], N[p, 1], N[p, 2]
-        for i in range(r):
-            y[i] = D[k, i, 0] * n0 + D[k, i, 1] * n1 + D[k, i, 2] * n2
-        for j in range(m):
-            rb[j] = D[k, r + j, 0] * n0 + D[k, r + j, 1] * n1 + D[k, r + j, 2] * n2
-        for i in range(nin):  # inequality duals must be >= 0: clip and correct the reduced costs
-            v = y[ke + i]
-            if v < 0.0:
-                for j in range(m):
-                    rb[j] += v * G[i, j]
-                y[ke + i] = 0.0
-        tot = bF[0] * n0 + bF[1] * n1 + bF[2] * n2
-        for j in range(m):
-            a = rb[j] * lb[j]
-            b = rb[j] * ub[j]
-            tot += a if a > b else b
-        for i in range(ke):
-            tot += y[i] * beq[i]
-        for i in range(nin):
-            tot += y[ke + i] * h[i]
-        out[p] = tot
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _solve_small(A, B):  # pragma: no cover - compiled
-    """Solves A X = B in place (A: s x s, B: s x k) by Gaussian elimination with partial
-    pivoting; returns False if A is numerically singular."""
-    s = A.shape[0]
-    k = B.shape[1]
-    scale = 0.0
-    for i in range(s):
-        for j in range(s):
-            v = abs(A[i, j])
-            if v > scale:
-                scale = v
-    if scale == 0.0:
-        return s == 0
-    for c in range(s):
-        p = c
-        best = abs(A[c, c])
-        for i in range(c + 1, s):
-            v = abs(A[i, c])
-            if v > best:
-                best, p = v, i
-        if best <= 1e-13 * scale:
-            return False
-        if p != c:
-            for j in range(s):
-                A[c, j], A[p, j] = A[p, j], A[c, j]
-            for j in range(k):
-                B[c, j], B[p, j] = B[p, j], B[c, j]
-        piv = A[c, c]
-        for i in range(c + 1, s):
-            f = A[i, c] / piv
-            if f != 0.0:
-                for j in range(c, s):
-                    A[i, j] -= f * A[c, j]
-                for j in range(k):
-                    B[i, j] -= f * B[c, j]
-    for c in range(s - 1, -1, -1):
-        for j in range(k):
-            acc = B[c, j]
-            for i in range(c + 1, s):
-                acc -= A[c, i] * B[i, j]
-            B[c, j] = acc / A[c, c]
-    return True
-
-
-@njit(cache=True, nogil=True)
-def _evaluate_kernel(A, AF, lb, ub, row_val, basic, upper):  # pragma: no cover - compiled
-    K, r = basic.shape
-    m = lb.shape[0]
-    t = np.zeros((K, m))
-    Y = np.zeros((K, r, 3))
-    ok = np.zeros(K, np.bool_)
-    is_basic = np.zeros(m + r, np.bool_)
-    cols = np.empty(r, np.int64)
-    rows = np.empty(r, np.int64)
-    for k in range(K):
-        is_basic[:] = False
-        for i in range(r):
-            is_basic[basic[k, i]] = True
-        s = 0
-        for j in range(m):
-            if is_basic[j]:
-                cols[s] = j
-                s += 1
-        nt = 0
-        for i in range(r):
-            if not is_basic[m + i]:
-                rows[nt] = i
-                nt += 1
-        if nt != s:
-            continue
-        for j in range(m):
-            if is_basic[j]:
-                t[k, j] = 0.0
-            elif upper[k, j]:
-                t[k, j] = ub[j]
-            else:
-                t[k, j] = lb[j]
-        M = np.empty((s, s))
-        Mt = np.empty((s, s))
-        rhs = np.empty((s, 1))
-        W = np.empty((s, 3))
-        for a in range(s):
-            i = rows[a]
-            acc = row_val[i]
-            for j in range(m):
-                acc -= A[i, j] * t[k, j]
-            rhs[a, 0] = acc
-            for b in range(s):
-                M[a, b] = A[i, cols[b]]
-                Mt[b, a] = A[i, cols[b]]
-        for b in range(s):
-            for d in range(3):
-                W[b, d] = AF[d, cols[b]]
-        if not _solve_small(M, rhs):
-            continue
-        if not _solve_small(Mt, W):
-            continue
-        for b in range(s):
-            t[k, cols[b]] = rhs[b, 0]
-        for a in range(s):
-            for d in range(3):
-                Y[k, rows[a], d] = W[a, d]
-        ok[k] = True
-    return t, Y, ok
-
 
 @njit(cache=True, nogil=True)
 def _dual_table_kernel(Y, A, AF):  # pragma: no cover - compiled
@@ -334,6 +155,7 @@ def _seed_kernel(A, AF, bF, lb, ub, row_val, ke, basic, upper, C, box_eps, res_t
     K, r = basic.shape
     m = lb.shape[0]
     keep = np.zeros(K, np.bool_)
+    gap = np.full(K, np.inf)
     T = np.zeros((K, m))
     Fo = np.zeros((K, 3))
     D = np.zeros((K, r + m, 3))
@@ -486,5 +308,6 @@ def _seed_kernel(A, AF, bF, lb, ub, row_val, ke, basic, upper, C, box_eps, res_t
                 D[k, r + j, 2] -= v * y2
         c0, c1, c2 = C[k, 0], C[k, 1], C[k, 2]
         ubd = pair_bound(D, k, c0, c1, c2, lb, ub, row_val, A, bF, ke, y, rb)
-        keep[k] = ubd - (c0 * Fo[k, 0] + c1 * Fo[k, 1] + c2 * Fo[k, 2]) <= gap_tol
-    return keep, T, Fo, D
+        gap[k] = ubd - (c0 * Fo[k, 0] + c1 * Fo[k, 1] + c2 * Fo[k, 2])
+        keep[k] = gap[k] <= gap_tol
+    return keep, T, Fo, D, gap

@@ -163,11 +163,11 @@ class _Store:
         sup, bid = float(c @ F), -1
         basis = basis_from_status(*sol.basis, c) if (self.use_bases and sol.basis is not None) else None
         if basis is not None:
-            feas, _, Y = self.ev.evaluate(BasisSet(basis.basic[None], basis.upper[None, : self.lp.m], c[None]))
+            feas, _, Fb, D, gap = self.ev.seed_points(
+                BasisSet(basis.basic[None], basis.upper[None, : self.lp.m], c[None]), np.inf)
             if feas[0]:
-                D = self.ev.dual_table(Y)
                 bid = int(self._push_bases(basis.basic[None], basis.upper[None, : self.lp.m], c[None], D)[0])
-                sup = max(sup, float(self.ev.upper_bounds(D, c[None])[0]))
+                sup = max(sup, float(c @ Fb[0] + gap[0]))
         return sup, F, t, bid
 
     def solve(self, N: np.ndarray, start: np.ndarray | None):
@@ -218,7 +218,7 @@ class _Store:
         compiled pivots from the kept basis best along it.  When every previous vertex has its
         new point, the previous triangulation over them is reused if it is still convex (the
         returned :class:`Hull`, with any further seed points inserted); None otherwise."""
-        keep, T, F, D = self.ev.seed_points(seeds, SEED_GAP * tol)
+        keep, T, F, D, _ = self.ev.seed_points(seeds, SEED_GAP * tol)
         ok = np.flatnonzero(keep)
         F, D = F[ok], D[ok]
         if len(ok):
@@ -328,6 +328,22 @@ def _incidence(S, alive, nf, nv):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _vertex_bound(VB, v, u, bi, thr, first_fit, D, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb):  # pragma: no cover
+    """The smaller of (u, bi) and the bounds from vertex v's bases (stopping at the first within
+    thr if first_fit)."""
+    for s in range(VB.shape[1]):
+        k = VB[v, s]
+        if k < 0:
+            break
+        val = pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
+        if val < u:
+            u, bi = val, k
+        if first_fit and u <= thr:
+            break
+    return u, bi
+
+
+@njit(cache=True, nogil=True)
 def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, inc_face, ring,
                  first_fit):  # pragma: no cover
     """Per face: the smallest basis bound of its support over its vertices' bases and, if that
@@ -350,15 +366,7 @@ def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, i
         for a in range(3):
             v = S[f, a]
             stamp[v] = p
-            for s in range(W):
-                k = VB[v, s]
-                if k < 0:
-                    break
-                val = pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
-                if val < u:
-                    u, bi = val, k
-                if first_fit and u <= thr[p]:
-                    break  # settled: any bound within tol will do
+            u, bi = _vertex_bound(VB, v, u, bi, thr[p], first_fit, D, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
             if first_fit and u <= thr[p]:
                 break
         if ring and u > thr[p]:
@@ -371,13 +379,8 @@ def _face_bounds(S, faces, N, thr, VB, D, lb, ub, row_val, A, bF, ke, inc_ptr, i
                         if stamp[v] == p:
                             continue
                         stamp[v] = p
-                        for s in range(W):
-                            k = VB[v, s]
-                            if k < 0:
-                                break
-                            val = pair_bound(D, k, n0, n1, n2, lb, ub, row_val, A, bF, ke, y, rb)
-                            if val < u:
-                                u, bi = val, k
+                        u, bi = _vertex_bound(VB, v, u, bi, thr[p], False, D, n0, n1, n2, lb, ub, row_val, A,
+                                              bF, ke, y, rb)
                 if u <= thr[p]:
                     break
         out[p] = u

@@ -104,6 +104,19 @@ def _basic_values(A, basic, pos, x, Binv, rhs):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _duals(Binv, basic, c, m, y):  # pragma: no cover - compiled
+    """Row duals y = B^{-T} c_B (row activities cost nothing)."""
+    r = y.shape[0]
+    for k in range(r):
+        acc = 0.0
+        for i in range(r):
+            b = basic[i]
+            if b < m:
+                acc += Binv[i, k] * c[b]
+        y[k] = acc
+
+
+@njit(cache=True, nogil=True)
 def dual_bound(y, c, A, lb, ub, row_val, ke, rb):  # pragma: no cover - compiled
     """Weak-duality upper bound of max c.t (without the constant) from the row duals y."""
     r, m = A.shape
@@ -165,14 +178,7 @@ def _solve_one(A, c, zlo, zhi, row_val, ke, basic, upper, max_iter, feas_tol,
     status = ITERATION_LIMIT
     it = 0
     while it < max_iter:
-        # duals y = B^{-T} c_B
-        for k in range(r):
-            acc = 0.0
-            for i in range(r):
-                b = basic[i]
-                if b < m:
-                    acc += Binv[i, k] * c[b]
-            y[k] = acc
+        _duals(Binv, basic, c, m, y)
         # pricing
         enter = -1
         best = 0.0
@@ -273,13 +279,7 @@ def _solve_one(A, c, zlo, zhi, row_val, ke, basic, upper, max_iter, feas_tol,
         it += 1
     if status == OPTIMAL and since_factor:
         _basic_values(A, basic, pos, x, Binv, rhs)  # primal values afresh from the updated inverse
-    for k in range(r):
-        acc = 0.0
-        for i in range(r):
-            b = basic[i]
-            if b < m:
-                acc += Binv[i, k] * c[b]
-        y[k] = acc
+    _duals(Binv, basic, c, m, y)
     bound = dual_bound(y, c, A, zlo[:m], zhi[:m], row_val, ke, rb)
     for i in range(r):
         b = basic[i]
