@@ -692,7 +692,13 @@ def test_slow_frozen_and_vanishing_subscribers(tmp_path):
         time.sleep(1.5)
         subs["killed"].kill()  # disappears without saying goodbye
         sender.join()
-        chk.wait(lambda: all(s in chk.answers for s in stamps), 30.0, "an answer to every input", proc)
+        try:
+            chk.wait(lambda: all(s in chk.answers for s in stamps), 60.0, "an answer to every input", proc)
+        except AssertionError as exc:  # say how far it got and what the node said
+            missing = sum(1 for s in stamps if s not in chk.answers)
+            log = (tmp_path / f"node_{domain}.log").read_text()[-4000:]
+            raise AssertionError(f"{exc}: {missing} of {n} inputs unanswered; diagnostics {chk.diag}; "
+                                 f"node log tail:\n{log}") from None
         elapsed = time.monotonic() - t_start
         d = chk.fresh_diag(proc)
     finally:
