@@ -310,6 +310,8 @@ def _param_specs():
         ("frame_id", "wfs_model_world", "frame_id of every output (the model world frame)", {}, False),
         ("marker_scale", 0.001, "marker / rerun force scale, m per N (0.001 = 1 mm per N)", fr(1e-6, 1.0), False),
         ("diagnostics_period", 1.0, "diagnostics period (s)", fr(0.05, 60.0), True),
+        ("max_rate", 0.0, "at most this many computed cycles per second (Hz; 0 = as fast as the cycles "
+                          "go); the inputs in between are answered as superseded", fr(0.0, 10000.0), True),
         ("rerun", "off", "rerun sink: 'off', 'file:PATH.rrd', 'spawn' (local viewer) or 'serve' (gRPC server "
                          "that rerun binds to ALL interfaces, 0.0.0.0: opt-in, trusted networks only)", {}, True),
         ("rerun_unconstrained", False, "also compute and log the unconstrained polytope (doubles the cost)", {}, True),
@@ -430,6 +432,9 @@ class WFSNode(Node):
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._stop = threading.Event()
+        rate = float(v["max_rate"])
+        self._min_period = 1.0 / rate if rate > 0 else 0.0
+        self._last_cycle = 0.0
         self._worker = threading.Thread(target=self._run_worker, name="wfs_worker", daemon=True)
         self._worker.start()
         o = self.config.options
@@ -500,9 +505,13 @@ class WFSNode(Node):
     def _run_worker(self) -> None:
         while not self._stop.is_set():
             try:
+                wait = self._last_cycle + self._min_period - time.monotonic()
+                if wait > 0 and self._stop.wait(wait):  # max_rate: newer inputs supersede meanwhile
+                    break
                 superseded, latest = self.slot.take(timeout=0.2)
                 if latest is None:
                     continue
+                self._last_cycle = time.monotonic()
                 self._cycle(superseded, latest)
             except Exception as exc:  # noqa: BLE001 - the worker never dies
                 self.get_logger().error(f"worker: {type(exc).__name__}: {exc}")
