@@ -68,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-from wfs_ros.ros_harness import SpinningNode  # noqa: E402
+from wfs_ros.ros_harness import SpinningNode, wait_until  # noqa: E402
 
 
 class _Collector(SpinningNode):
@@ -130,14 +130,7 @@ def _pct(a, p) -> float:
 
 
 def _wait(cond, timeout: float, what: str, proc=None) -> None:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if cond():
-            return
-        if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"node exited with code {proc.returncode} while waiting for {what}")
-        time.sleep(0.02)
-    raise RuntimeError(f"timed out after {timeout:g} s waiting for {what}")
+    wait_until(cond, timeout, what, proc, error=RuntimeError, poll=0.02)
 
 
 def run(args) -> dict:

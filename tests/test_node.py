@@ -68,7 +68,7 @@ def _stop(proc: subprocess.Popen) -> int:
     return proc.returncode
 
 
-from wfs_ros.ros_harness import SpinningNode  # noqa: E402
+from wfs_ros.ros_harness import SpinningNode, wait_until  # noqa: E402
 
 
 class Checker(SpinningNode):
@@ -99,14 +99,7 @@ class Checker(SpinningNode):
             self.answers.append(msg)
 
     def wait(self, cond, timeout=TIMEOUT, what="condition", proc=None):
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            if cond():
-                return
-            if proc is not None and proc.poll() is not None:
-                raise AssertionError(f"node process exited with {proc.returncode} while waiting for {what}")
-            time.sleep(0.01)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        wait_until(cond, timeout, what, proc)
 
     def wait_matched(self, proc):
         self.wait(lambda: self.sub.get_publisher_count() >= 1 and self.pub.get_subscription_count() >= 1

@@ -7,6 +7,21 @@ script, the multi-process tests): each subclass adds its subscriptions/clients, 
 from __future__ import annotations
 
 import threading
+import time
+
+
+def wait_until(cond, timeout: float, what: str = "condition", proc=None, error=AssertionError,
+               poll: float = 0.01) -> None:
+    """Polls ``cond()`` until it holds; raises ``error`` after ``timeout`` seconds, or as soon as
+    the watched process ``proc`` (a Popen) has exited."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return
+        if proc is not None and proc.poll() is not None:
+            raise error(f"node process exited with {proc.returncode} while waiting for {what}")
+        time.sleep(poll)
+    raise error(f"timed out after {timeout:g} s waiting for {what}")
 
 
 class SpinningNode:
