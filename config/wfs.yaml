@@ -18,6 +18,7 @@
   ros__parameters:
     # ---- model [startup] -------------------------------------------------------------------
     model: myoarm              # 'myoarm' (embedded MuJoCo MyoArm) or a path to an OpenSim .osim file
+    model_surrogate: false     # true: the .osim model's fitted surrogate (real time; cached, built on first use)
     forces: constant           # muscle force model: constant | hill
     hand_body: ""              # '' = the model's default hand body
     # hand_point: [0.0, 0.0, 0.0]   # m, in hand_body (or the model's hand reference body);

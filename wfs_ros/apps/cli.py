@@ -37,11 +37,20 @@ def _posture(args, model) -> np.ndarray:
 def _load(args):
     from ..models import load_model
 
-    return load_model(args.model, forces=args.forces)
+    return load_model(args.model, forces=args.forces, surrogate=args.surrogate)
+
+
+def _add_surrogate_arg(p):
+    p.add_argument(
+        "--surrogate",
+        action="store_true",
+        help="with --model PATH.osim: its fitted surrogate (cached; built on first use, see 'wfs surrogate build')",
+    )
 
 
 def _add_model_args(p):
     p.add_argument("--model", default="myoarm", help="myoarm (embedded, default) or PATH.osim")
+    _add_surrogate_arg(p)
     p.add_argument(
         "--posture-deg",
         nargs="+",
@@ -110,6 +119,40 @@ def cmd_capacity(args) -> int:
     return 0 if Status(res.status).has_geometry else 1
 
 
+def _surrogate_spec(spec: str, surrogate: bool) -> str:
+    """``surrogate:PATH.osim`` for an .osim spec when --surrogate is given (the programs pass model
+    specs as strings); other specs unchanged."""
+    from ..models import SURROGATE_PREFIX
+
+    if not surrogate:
+        return spec
+    if not spec.endswith(".osim"):
+        raise CLIError(f"--surrogate needs --model PATH.osim, got {spec!r}")
+    return SURROGATE_PREFIX + spec
+
+
+def cmd_surrogate(args) -> int:
+    """Build (or rebuild with --force) the surrogate of an .osim model into the cache."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ..models.surrogate import load_surrogate
+    from ..models.surrogate.cache import cache_dir
+
+    workers = args.workers or max(1, len(os.sched_getaffinity(0)))
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            model = load_surrogate(args.model, map=pool.map, rebuild=args.force, progress=not args.no_progress)
+    else:
+        model = load_surrogate(args.model, rebuild=args.force, progress=not args.no_progress)
+    b = model.meta["build"]
+    print(
+        f"surrogate of {args.model}: {b['postures']} postures sampled in {b['sample_s']:.0f} s "
+        f"({workers} process(es)), built in {b['total_s']:.0f} s; cache {cache_dir()}"
+    )
+    return 0
+
+
 def cmd_study(args) -> int:
     if args.variants:
         from ..study.variants import Grid
@@ -117,7 +160,7 @@ def cmd_study(args) -> int:
 
         return run_variants(
             out_dir=args.out,
-            model=args.model,
+            model=_surrogate_spec(args.model, args.surrogate),
             grid=Grid.small() if args.grid == "small" else Grid(),
             tol=args.tol,
             sphere_deg=args.sphere_deg,
@@ -128,7 +171,7 @@ def cmd_study(args) -> int:
 
     return run_study(
         out_dir=args.out,
-        model=args.model,
+        model=_surrogate_spec(args.model, args.surrogate),
         resolution_deg=args.resolution_deg,
         tol=args.tol,
         progress=not args.no_progress,
@@ -150,6 +193,7 @@ def cmd_atlas(args) -> int:
         table = run(
             args.out,
             args.model or ["myoarm"],
+            surrogate=args.surrogate,
             grid=args.grid,
             random=args.random,
             bag=args.bag,
@@ -202,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("study", help="reproduce the paper's tables and figures")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--model", default="myoarm", help="myoarm, PATH.osim or both")
+    _add_surrogate_arg(s)
     s.add_argument("--resolution-deg", type=float, default=1.0, help="sphere-map resolution, degrees")
     s.add_argument("--tol", type=float, default=d.tol, help=f"ICHM tolerance, N (default {d.tol:g})")
     s.add_argument("--no-progress", action="store_true")
@@ -220,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("atlas", help="capacity over many postures, models or a recording (Ray)")
     a.add_argument("--out", required=True, help="output directory (re-running with the same spec resumes)")
     a.add_argument("--model", action="append", help="myoarm (default), PATH.osim or a directory of .osim; repeatable")
+    a.add_argument("--surrogate", action="store_true", help="the .osim models' fitted surrogates (built on first use)")
     src = a.add_mutually_exclusive_group(required=True)
     src.add_argument("--grid", metavar="SPEC.yaml", help="grid spec: per coordinate min, max, step in degrees")
     src.add_argument("--random", type=int, metavar="N", help="N postures drawn over the model ranges")
@@ -234,6 +280,14 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--chunk-size", type=int, default=64, help="postures per chunk (part of the spec)")
     a.add_argument("--no-progress", action="store_true")
     a.set_defaults(func=cmd_atlas)
+    g = sub.add_parser("surrogate", help="fitted surrogate of an .osim model (real-time matrices)")
+    gsub = g.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    gb = gsub.add_parser("build", help="sample the exact OpenSim backend and fit; writes the cache")
+    gb.add_argument("model", metavar="PATH.osim")
+    gb.add_argument("--force", action="store_true", help="rebuild even if a valid cache exists")
+    gb.add_argument("--workers", type=int, help="sampling processes (default: the CPUs available)")
+    gb.add_argument("--no-progress", action="store_true")
+    gb.set_defaults(func=cmd_surrogate)
     from .params_client import add_parser as add_param_parser
     from .playback.answers import add_parser as add_bag_parser
 

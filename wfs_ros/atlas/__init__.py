@@ -28,6 +28,7 @@ from .spec import (
     options_dict,
     parse_directions,
     random_source,
+    with_surrogate,
 )
 from .store import PartStore
 
@@ -80,8 +81,11 @@ def build_spec(
     tol: float = cv.TOL,
     seed: int = 0,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
+    surrogate: bool = False,
 ) -> AtlasSpec:
-    """Validate the inputs and build the spec (raises :class:`AtlasError` with one line)."""
+    """Validate the inputs and build the spec (raises :class:`AtlasError` with one line).
+    ``surrogate``: the .osim models' fitted surrogates instead of the exact backend (built here,
+    once, before any worker starts, if not cached)."""
     given = [k for k, v in (("grid", grid), ("random", random), ("bag", bag), ("csv", csv)) if v is not None]
     if len(given) != 1:
         raise AtlasError(f"give exactly one posture source (grid, random, bag or csv), got {given or 'none'}")
@@ -90,6 +94,8 @@ def build_spec(
     opts = options_dict(constraints, tol)
     dtext, dirs, dcols = parse_directions(directions)
     specs = expand_models(models)
+    if surrogate:
+        specs = with_surrogate(specs)
     ids = [model_identity(m) for m in specs]
     if grid is not None or random is not None:
         ranges = _model_ranges(specs, ids)
@@ -149,6 +155,7 @@ def run(
     engine: str = "ray",
     ray_temp_dir: str | None = None,
     report: bool = True,
+    surrogate: bool = False,
 ):
     """Compute (or resume) the atlas in directory ``out``; returns the ``pyarrow.Table``.
 
@@ -174,6 +181,7 @@ def run(
         tol=tol,
         seed=seed,
         chunk_size=chunk_size,
+        surrogate=surrogate,
     )
     info_spec_s = time.time() - t_start
     store = PartStore(Path(out), spec)

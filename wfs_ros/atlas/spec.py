@@ -118,9 +118,25 @@ def _file_digest(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def with_surrogate(specs: Sequence[str]) -> list[str]:
+    """The fitted surrogate (spec ``surrogate:PATH.osim``) of every .osim model; myoarm unchanged."""
+    from ..models import SURROGATE_PREFIX
+
+    return [SURROGATE_PREFIX + s if s.endswith(".osim") and not s.startswith(SURROGATE_PREFIX) else s for s in specs]
+
+
 def model_identity(spec: str) -> str:
-    """What identifies a model's results: ``myoarm`` (embedded) or the .osim file's sha256."""
-    return "myoarm" if spec == "myoarm" else "sha256:" + _file_digest(spec)
+    """What identifies a model's results: ``myoarm`` (embedded), the .osim file's sha256, or for
+    a surrogate that hash with the surrogate format version."""
+    from ..models import SURROGATE_PREFIX
+
+    if spec == "myoarm":
+        return "myoarm"
+    if spec.startswith(SURROGATE_PREFIX):
+        from ..models.surrogate import FORMAT_VERSION
+
+        return f"surrogate-v{FORMAT_VERSION}:sha256:" + _file_digest(spec[len(SURROGATE_PREFIX) :])
+    return "sha256:" + _file_digest(spec)
 
 
 # -- posture sources ----------------------------------------------------------------------------

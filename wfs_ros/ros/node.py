@@ -120,7 +120,9 @@ class WFSNode(Node):
 
         hand = params.hand_spec(v)
         try:
-            return models.load_model(str(v["model"]), forces=str(v["forces"]), hand_point=hand)
+            return models.load_model(
+                str(v["model"]), forces=str(v["forces"]), hand_point=hand, surrogate=bool(v["model_surrogate"])
+            )
         except Exception as exc:
             raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
 

@@ -49,6 +49,12 @@ def _one_of(choices) -> str:
 PARAMETERS: tuple[Param, ...] = (
     # -- model
     Param("model", "myoarm", "arm model: 'myoarm' (embedded) or a path to an OpenSim .osim file", read_only=True),
+    Param(
+        "model_surrogate",
+        False,
+        "use the fitted surrogate of the .osim model (built and cached on first use; forces 'constant')",
+        read_only=True,
+    ),
     Param("forces", "constant", f"muscle force model: {_one_of(FORCE_MODELS)}", read_only=True, choices=FORCE_MODELS),
     Param("hand_body", "", "body carrying the hand point ('' = the model's default)", read_only=True),
     Param(

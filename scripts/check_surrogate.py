@@ -1,0 +1,246 @@
+#!/usr/bin/env python3
+"""Accuracy of the fitted surrogate against the exact OpenSim backend.
+
+Usage: python scripts/check_surrogate.py [-n 2000] [--seed 7] [--osim PATH] [--json out/surrogate_check.json]
+       [--doc docs/surrogate.md]
+
+Evaluates ``n`` random postures drawn uniformly over the model's ranges (the surrogate is fitted on
+regular grids, so these are held out) and the paper's postures P1-P3 with both backends and
+reports, per muscle group (by the coordinate blocks a muscle crosses): moment-arm errors
+|L_surrogate - L_exact| (mm; p50/p99/max, also the max away from the documented path knots and
+over the entries the exact backend itself marks reliable), C_JRF column angles (deg), hand
+position (mm), hand Jacobian, glenoid frame angle, gravity torque, and the WFS named capacities at
+P1-P3 (disloc+comp, tol 1 N) relative to the exact backend's.  Writes the figures as JSON and
+between the markers of ``--doc``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from wfs_ros import limit_blas_threads
+from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG
+from wfs_ros.models import default_osim_path
+from wfs_ros.models.opensim_model import OpenSimArmModel
+from wfs_ros.models.surrogate import load_surrogate
+
+BEGIN, END = "<!-- check_surrogate:begin -->", "<!-- check_surrogate:end -->"
+GROUP_NAMES = {
+    (0,): "shoulder",
+    (0, 1): "shoulder + elbow (biarticular)",
+    (1,): "elbow / forearm",
+    (2,): "wrist / hand",
+    (1, 2): "forearm + wrist / hand",
+}
+#: a posture within this of a documented knot (rad) counts as "at a knot" for the max figure
+KNOT_BAND = np.radians(2.0)
+
+
+def _stats(x) -> dict:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return {"n": 0}
+    return {
+        "n": int(x.size),
+        "p50": float(np.percentile(x, 50)),
+        "p99": float(np.percentile(x, 99)),
+        "max": float(x.max()),
+    }
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles (deg) between the columns of a and b (3, m)."""
+    na, nb = np.linalg.norm(a, axis=0), np.linalg.norm(b, axis=0)
+    c = np.sum(a * b, axis=0) / np.maximum(na * nb, 1e-300)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def capacities(model, q) -> dict[str, float]:
+    from wfs_ros.core import compute_wfs
+    from wfs_ros.core.problem import WFSOptions
+
+    return compute_wfs(model.state(q), WFSOptions()).named_capacity()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-n", type=int, default=2000)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--osim", default=str(default_osim_path()))
+    ap.add_argument("--json", default="out/surrogate_check.json")
+    ap.add_argument(
+        "--doc", default="docs/surrogate.md", help="markdown file whose marked section is rewritten ('' = none)"
+    )
+    a = ap.parse_args(argv)
+    limit_blas_threads()
+    warnings.simplefilter("ignore", RuntimeWarning)
+    t0 = time.perf_counter()
+    sur = load_surrogate(a.osim)
+    ex = OpenSimArmModel(a.osim)
+    t_load = time.perf_counter() - t0
+    meta = sur.meta
+    lo, hi = ex.ranges[:, 0], ex.ranges[:, 1]
+    rng = np.random.default_rng(a.seed)
+    paper = {k: np.radians(v) for k, v in PAPER_POSTURES_DEG.items()}
+    qs = np.vstack([rng.uniform(lo, hi, (a.n, len(COORDINATES))), *paper.values()])
+    nm = len(sur.muscles)
+    knots = np.zeros((nm, len(COORDINATES)), dtype=object)
+    for i in range(nm):
+        for j in range(len(COORDINATES)):
+            knots[i, j] = []
+    for key, xs in meta["build"]["breakpoints"].items():
+        mu, co = key.split(":")
+        knots[sur.muscles.index(mu), COORDINATES.index(co)] = list(np.radians(xs))
+    ma_err = np.zeros((len(qs), nm, len(COORDINATES)))
+    unreliable = np.zeros_like(ma_err, dtype=bool)
+    near_knot = np.zeros_like(ma_err, dtype=bool)
+    c_ang = np.full((len(qs), nm), np.nan)
+    hand, jac, frame, tau = [], [], [], []
+    t_ex = t_su = 0.0
+    for r, q in enumerate(qs):
+        t = time.perf_counter()
+        e = ex.state(q)
+        t_ex += time.perf_counter() - t
+        bad = {(sur.muscles.index(m), COORDINATES.index(c)) for m, c in ex.last_unreliable}
+        t = time.perf_counter()
+        s = sur.state(q)
+        t_su += time.perf_counter() - t
+        ma_err[r] = np.abs(s.L - e.L) * 1e3
+        for i, j in bad:
+            unreliable[r, i, j] = True
+        for i in range(nm):
+            for j in range(len(COORDINATES)):
+                if knots[i, j] and np.min(np.abs(np.asarray(knots[i, j]) - q[j])) < KNOT_BAND:
+                    near_knot[r, i, :] = True
+        cross = np.linalg.norm(e.C_JRF, axis=0) > 1e-9
+        c_ang[r, cross] = _angle_deg(s.C_JRF[:, cross], e.C_JRF[:, cross])
+        hand.append(np.linalg.norm(s.hand - e.hand) * 1e3)
+        jac.append(np.abs(s.J - e.J).max() * 1e3)
+        frame.append(np.degrees(np.arccos(np.clip((np.trace(s.R_0_GF.T @ e.R_0_GF) - 1) / 2, -1, 1))))
+        tau.append(np.abs(s.tau_bias - e.tau_bias).max())
+    groups = {}
+    spans = [tuple(b) for b in meta["muscle_blocks"]]
+    for span in sorted(set(spans), key=lambda s: (len(s), s)):
+        idx = [i for i in range(nm) if spans[i] == span]
+        cols = [j for j in range(len(COORDINATES)) if any(j in meta["blocks"][k] for k in span)]
+        if not cols:
+            continue
+        sub = ma_err[:, idx][:, :, cols]
+        rel = ~unreliable[:, idx][:, :, cols]
+        away = rel & ~near_knot[:, idx][:, :, cols]
+        ang = c_ang[:, idx]
+        worst = np.unravel_index(np.nanargmax(np.where(rel, sub, -1)), sub.shape)
+        groups[GROUP_NAMES.get(span, "+".join(map(str, span)))] = {
+            "muscles": [sur.muscles[i] for i in idx],
+            "moment_arm_mm": _stats(sub[rel]),
+            "moment_arm_mm_all_entries": _stats(sub),
+            "moment_arm_max_away_from_knots_mm": float(np.max(np.where(away, sub, 0.0))),
+            "worst": {
+                "muscle": sur.muscles[idx[worst[1]]],
+                "coordinate": COORDINATES[cols[worst[2]]],
+                "posture_deg": np.round(np.degrees(qs[worst[0]]), 2).tolist(),
+            },
+            "cjrf_angle_deg": _stats(ang[np.isfinite(ang)]),
+        }
+    n_unrel = int(unreliable.sum())
+    caps = {}
+    for name, q in paper.items():
+        ce, cs = capacities(ex, q), capacities(sur, q)
+        caps[name] = {
+            k: {"exact_N": ce[k], "surrogate_N": cs[k], "rel_diff": (cs[k] - ce[k]) / ce[k] if ce[k] else float("nan")}
+            for k in ce
+        }
+    out = {
+        "model": Path(a.osim).name,
+        "postures": {"random": int(a.n), "seed": int(a.seed), "paper": list(paper)},
+        "surrogate": {"format": meta["format"], "settings": meta["settings"], "build": meta["build"]},
+        "groups": groups,
+        "exact_unreliable_entries": n_unrel,
+        "all_moment_arm_mm": _stats(ma_err[~unreliable]),
+        "all_cjrf_angle_deg": _stats(c_ang[np.isfinite(c_ang)]),
+        "hand_position_mm": _stats(hand),
+        "hand_jacobian_max_abs_mm_per_rad": _stats(jac),
+        "glenoid_frame_angle_deg": _stats(frame),
+        "tau_bias_max_abs_Nm": _stats(tau),
+        "paper_capacities": caps,
+        "paper_capacity_max_abs_rel_diff": {
+            k: float(max(abs(v["rel_diff"]) for v in c.values())) for k, c in caps.items()
+        },
+        "time_per_posture_ms": {"exact": t_ex / len(qs) * 1e3, "surrogate": t_su / len(qs) * 1e3},
+        "load_s": t_load,
+    }
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(out, indent=1))
+    md = render(out, a)
+    print(md)
+    if a.doc:
+        doc = Path(a.doc)
+        text = doc.read_text() if doc.is_file() else f"{BEGIN}\n{END}\n"
+        if BEGIN in text and END in text:
+            head, rest = text.split(BEGIN, 1)
+            _, tail = rest.split(END, 1)
+            doc.write_text(head + BEGIN + "\n" + md + "\n" + END + tail)
+    return 0
+
+
+def render(out: dict, a) -> str:
+    b = out["surrogate"]["build"]
+    lines = [
+        f"Generated by `.venv/bin/python scripts/check_surrogate.py -n {a.n} --seed {a.seed}` (do not edit by hand).  ",
+        f"Model `{out['model']}`; {a.n} random postures over the ranges + the paper's P1-P3; surrogate "
+        f"format {out['surrogate']['format']}, grid steps {out['surrogate']['settings']['steps_deg']} deg "
+        f"(grids {b['grid_shapes']}, {b['postures']} postures; build {b['total_s']:.0f} s of which "
+        f"sampling {b['sample_s']:.0f} s).",
+        "",
+        "Moment arms |L_surrogate - L_exact| (mm) over every (posture, muscle, coordinate the muscle crosses) "
+        f"entry the exact backend computes reliably ({out['exact_unreliable_entries']} entries where its "
+        "finite differences straddle OpenSim wrapping failures are left out); 'max away' excludes postures "
+        "within 2 deg of the muscle's documented path knots.  C_JRF: angle between the columns (deg).",
+        "",
+        "| muscle group | muscles | MA p50 | MA p99 | MA max | MA max away from knots | worst (muscle, coordinate) | C_JRF p99 (deg) | C_JRF max (deg) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, g in out["groups"].items():
+        ma, ca = g["moment_arm_mm"], g["cjrf_angle_deg"]
+        lines.append(
+            f"| {name} | {len(g['muscles'])} | {ma['p50']:.3f} | {ma['p99']:.3f} | {ma['max']:.2f} | "
+            f"{g['moment_arm_max_away_from_knots_mm']:.2f} | {g['worst']['muscle']}, {g['worst']['coordinate']} | "
+            + (f"{ca['p99']:.3f} | {ca['max']:.2f} |" if ca.get("n") else "– | – |")
+        )
+    a_ = out["all_moment_arm_mm"]
+    c_ = out["all_cjrf_angle_deg"]
+    lines += [
+        f"| all | {sum(len(g['muscles']) for g in out['groups'].values())} | {a_['p50']:.3f} | {a_['p99']:.3f} | "
+        f"{a_['max']:.2f} | | | {c_['p99']:.3f} | {c_['max']:.2f} |",
+        "",
+        f"Hand position: p99 {out['hand_position_mm']['p99']:.4f} mm, max {out['hand_position_mm']['max']:.4f} mm; "
+        f"hand Jacobian max |diff| {out['hand_jacobian_max_abs_mm_per_rad']['max']:.3f} mm/rad; glenoid frame "
+        f"max {out['glenoid_frame_angle_deg']['max']:.5f} deg; tau_bias max |diff| "
+        f"{out['tau_bias_max_abs_Nm']['max']:.4f} N m.",
+        "",
+        "WFS named capacities (disloc+comp, tol 1 N), surrogate vs exact:",
+        "",
+        "| posture | " + " | ".join(next(iter(out["paper_capacities"].values()))) + " | max |rel diff| |",
+        "|---|" + "---|" * (len(next(iter(out["paper_capacities"].values()))) + 1),
+    ]
+    for p, c in out["paper_capacities"].items():
+        cells = [f"{v['surrogate_N']:.1f} / {v['exact_N']:.1f} ({100 * v['rel_diff']:+.2f} %)" for v in c.values()]
+        lines.append(f"| {p} | " + " | ".join(cells) + f" | {100 * out['paper_capacity_max_abs_rel_diff'][p]:.2f} % |")
+    t = out["time_per_posture_ms"]
+    lines += [
+        "",
+        f"state(q) in this run: exact {t['exact']:.1f} ms, surrogate {t['surrogate']:.3f} ms per posture "
+        "(shared machine; scripts/bench_matrices.py times them side by side).",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

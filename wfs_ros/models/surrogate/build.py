@@ -1,0 +1,208 @@
+"""Building a surrogate: analyse the model, sample each block's grid with the exact backend, fit.
+
+:func:`build_arrays` is pure orchestration: the evaluations go through a ``map``-like callable
+(``map(fn, tasks)`` returning the results in order), so a caller can hand it the builtin
+``map``, ``concurrent.futures.ProcessPoolExecutor().map`` or a Ray-backed one; this module
+imports no parallel machinery.
+"""
+
+from __future__ import annotations
+
+import builtins
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...conventions import COORDINATES
+from ..base import R_WORLD_FROM_OSIM
+from .fit import fit_grid, repair_spikes
+from .sampling import DEFAULT_BLOCKS, Layout, Task, analyse, axis_nodes, exact_model, grid_postures, run_task
+
+#: version of the surrogate's cached data; a cache of another version is rebuilt
+FORMAT_VERSION = 1
+
+MapFn = Callable[[Callable, Iterable], Iterator]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Grid resolution of each block (degrees, per coordinate of the block) and sampling chunks."""
+
+    steps_deg: tuple[tuple[float, ...], ...] = ((7.5, 7.5, 7.5), (3.0, 3.0), (2.5, 2.5))
+    blocks: tuple[tuple[int, ...], ...] = DEFAULT_BLOCKS
+    chunk: int = 200
+    #: spike thresholds of the samples (distance from the median of the 4 nearest neighbours
+    #: along an axis): path lengths (m) and GH pull directions (1)
+    spike_length: float = 5e-3
+    spike_direction: float = 0.05
+    #: distance from a robust global polynomial fit above which a sample is a failure (patches)
+    gross_length: float = 15e-3
+    gross_direction: float = 0.3
+
+    @classmethod
+    def coarse(cls) -> Settings:
+        """A quick, low-resolution surrogate (tests)."""
+        return cls(steps_deg=((20.0, 20.0, 20.0), (12.0, 12.0), (8.0, 8.0)), spike_length=2e-2, spike_direction=0.5)
+
+    def key(self) -> dict:
+        return {"steps_deg": [list(s) for s in self.steps_deg], "blocks": [list(b) for b in self.blocks]}
+
+
+def _chunks(q: np.ndarray, size: int) -> list[np.ndarray]:
+    return [q[i : i + size] for i in range(0, len(q), size)]
+
+
+def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None = None, progress: bool = True):
+    """Sample and fit; returns ``(arrays, meta)`` for :mod:`.cache` and :class:`.model.SurrogateArmModel`."""
+    from tqdm import tqdm
+
+    mapper = map if map is not None else builtins.map
+    t0 = time.perf_counter()
+    min_step = np.radians(min(min(s) for s in settings.steps_deg))
+    layout = analyse(osim, settings.blocks, edge=min_step / 2)
+    t_analyse = time.perf_counter() - t0
+    m = exact_model(osim)
+    lo, hi = m.ranges[:, 0], m.ranges[:, 1]
+    nm = len(m.muscles)
+    plans = []
+    breaks_of: dict[int, list[list[float]]] = {}
+    for k, blk in enumerate(settings.blocks):
+        musc = [i for i in range(nm) if k in layout.muscle_blocks[i]]
+        cj = [i for i in range(nm) if layout.cjrf_block[i] == k]
+        bodies = [(b, r) for b, r, kb in layout.bodies if kb == k]
+        breaks = [sorted({x for i in musc for x in layout.breakpoints.get((i, j), ())}) for j in blk]
+        nodes = [axis_nodes(lo[j], hi[j], np.radians(settings.steps_deg[k][a]), breaks[a]) for a, j in enumerate(blk)]
+        q = grid_postures(layout.q_base, blk, nodes)
+        breaks_of[k] = breaks
+        plans.append((k, blk, musc, cj, bodies, nodes, q))
+    tasks = [
+        Task(osim=str(osim), q=c, muscles=tuple(musc), cjrf=tuple(cj), bodies=tuple(bodies))
+        for (_, _, musc, cj, bodies, _, q) in plans
+        for c in _chunks(q, settings.chunk)
+    ]
+    owner = [k for (k, _, _, _, _, _, q) in plans for _ in _chunks(q, settings.chunk)]
+    n_total = sum(len(p[-1]) for p in plans)
+    results: dict[int, list] = {k: [] for k in range(len(plans))}
+    t1 = time.perf_counter()
+    with tqdm(total=n_total, desc="surrogate: sampling", unit="posture", disable=not progress) as bar:
+        for k, res in zip(owner, mapper(run_task, tasks)):
+            results[k].append(res)
+            bar.update(len(res["lengths"]))
+    t_sample = time.perf_counter() - t1
+    arrays: dict[str, np.ndarray] = {}
+    groups_meta = []
+    repaired = {}
+    t2 = time.perf_counter()
+    for k, _blk, musc, cj, bodies, nodes, _q in plans:
+        shape = tuple(len(x) for x in nodes)
+        lengths = np.concatenate([r["lengths"] for r in results[k]]).reshape(*shape, len(musc))
+        cols = np.concatenate([r["cjrf"] for r in results[k]]).reshape(*shape, 3 * len(cj))
+        poses = np.concatenate([r["poses"] for r in results[k]]).reshape(*shape, 12 * len(bodies))
+        lengths, n_l = repair_spikes(
+            nodes, lengths, settings.spike_length, plausible=(0.3, 3.0), gross=settings.gross_length
+        )
+        cols, n_c = repair_spikes(nodes, cols, settings.spike_direction, gross=settings.gross_direction)
+        repaired[f"block{k}"] = {"lengths": n_l, "cjrf": n_c}
+        unit = np.zeros(len(cj), dtype=bool)
+        if cj:
+            unit = np.abs(np.linalg.norm(cols.reshape(-1, 3, len(cj)), axis=1) - 1.0).max(axis=0) < 1e-6
+        values = np.concatenate([lengths, cols, poses], axis=-1)
+        if values.shape[-1] == 0:
+            continue
+        spl = fit_grid(nodes, values, breaks_of[k])
+        prefix = f"b{k}_"
+        arrays.update(spl.to_arrays(prefix))
+        groups_meta.append(
+            {
+                "prefix": prefix,
+                "block": k,
+                "muscles": musc,
+                "cjrf": cj,
+                "cjrf_unit": [bool(u) for u in unit],
+                "bodies": [list(b) for b in bodies],
+                "breaks": breaks_of[k],
+            }
+        )
+    t_fit = time.perf_counter() - t2
+    meta = _model_meta(m, layout)
+    meta.update(
+        {
+            "format": FORMAT_VERSION,
+            "settings": settings.key(),
+            "groups": groups_meta,
+            "build": {
+                "postures": int(n_total),
+                "grid_shapes": [[len(x) for x in p[5]] for p in plans],
+                "analyse_s": round(t_analyse, 2),
+                "sample_s": round(t_sample, 2),
+                "fit_s": round(t_fit, 2),
+                "total_s": round(time.perf_counter() - t0, 2),
+                "repaired_samples": repaired,
+                "breakpoints": {
+                    f"{m.muscles[i]}:{COORDINATES[j]}": [round(float(np.degrees(x)), 4) for x in xs]
+                    for (i, j), xs in sorted(layout.breakpoints.items())
+                },
+            },
+        }
+    )
+    arrays["base_lengths"] = layout.base_lengths
+    return arrays, meta
+
+
+def _model_meta(m, layout: Layout) -> dict:
+    """The constant geometry the runtime model needs, taken from the exact model."""
+    m._apply_full(m.full_q(layout.q_base))
+    from .sampling import body_pose_world
+
+    def local(body, p_world):
+        X = body_pose_world(m, body)
+        return (X[:, :3].T @ (p_world - X[:, 3])).tolist()
+
+    s = m._state
+
+    def joint_parent_world(j):
+        return m._world(m._v3(j.getParentFrame().getPositionInGround(s)))
+
+    sc = m._sc_origin()
+    tabulated = {b for b, _, _ in layout.bodies}
+    masses = [
+        {"body": b.getName(), "mass": float(mass), "com": [com.get(i) for i in range(3)]}
+        for b, mass, com in m._mass_bodies
+        if b.getName() in tabulated
+    ]
+    return {
+        "model_name": m.name,
+        "coordinates": list(COORDINATES),
+        "ranges": m.ranges.tolist(),
+        "muscles": list(m.muscles),
+        "max_isometric_force": m.max_isometric_force.tolist(),
+        "muscle_blocks": [list(b) for b in layout.muscle_blocks],
+        "blocks": [list(b) for b in layout.blocks],
+        "bodies": [list(b) for b in layout.bodies],
+        "q_base": layout.q_base.tolist(),
+        "masses": masses,
+        "gravity_world": (R_WORLD_FROM_OSIM @ m._gravity).tolist(),
+        "weight_distal": m._weight_distal().tolist(),
+        "hand": {"body": m.hand_body, "point": m.hand_point.tolist()},
+        "scapula": m.scapula_body,
+        "gh": {"body": m.scapula_body, "point": local(m.scapula_body, joint_parent_world(m._gh_joint))},
+        "elbow": {
+            "body": _parent_body(m._elbow_joint),
+            "point": local(_parent_body(m._elbow_joint), joint_parent_world(m._elbow_joint)),
+        },
+        "wrist": {
+            "body": _parent_body(m._wrist_joint),
+            "point": local(_parent_body(m._wrist_joint), joint_parent_world(m._wrist_joint)),
+        },
+        "thorax_world": m._world(np.zeros(3)).tolist(),
+        "sc_ground": sc.tolist(),
+    }
+
+
+def _parent_body(joint) -> str:
+    return joint.getParentFrame().findBaseFrame().getName()
+
+
+__all__ = ["FORMAT_VERSION", "Settings", "build_arrays"]
