@@ -40,6 +40,11 @@ GROUP_NAMES = {
 }
 #: a posture within this of a documented knot (rad) counts as "at a knot" for the max figure
 KNOT_BAND = np.radians(2.0)
+#: exact and fitted path lengths further apart than this (m): OpenSim's wrapping failed at q
+PATH_FAIL = 3e-3
+#: step (rad) and second difference (m) of the exact lengths that mark a jump next to q
+JUMP_STEP = np.radians(1.5)
+JUMP_D2 = 1e-3
 
 
 def _stats(x) -> dict:
@@ -102,8 +107,11 @@ def main(argv=None) -> int:
     unreliable = np.zeros_like(ma_err, dtype=bool)
     near_knot = np.zeros_like(ma_err, dtype=bool)
     c_ang = np.full((len(qs), nm), np.nan)
+    path_fail = np.zeros((len(qs), nm), dtype=bool)
+    rough = np.zeros((len(qs), nm), dtype=bool)
     hand, jac, frame, tau = [], [], [], []
     t_ex = t_su = 0.0
+    n_off = n_jump = 0
     for r, q in enumerate(qs):
         t = time.perf_counter()
         e = ex.state(q)
@@ -113,6 +121,25 @@ def main(argv=None) -> int:
         s = sur.state(q)
         t_su += time.perf_counter() - t
         ma_err[r] = np.abs(s.L - e.L) * 1e3
+        # OpenSim's own path at q has failed (wrapping: its length is off the fitted surface), or
+        # jumps within JUMP_STEP of q (second difference of the lengths along a coordinate)
+        l0 = ex.muscle_lengths(q)
+        off = ~(np.abs(l0 - sur.muscle_lengths(q)) <= PATH_FAIL)
+        jump = np.zeros(nm, dtype=bool)
+        for j in range(len(COORDINATES)):
+            dq = np.zeros(len(COORDINATES))
+            dq[j] = JUMP_STEP
+            if q[j] - JUMP_STEP < lo[j]:
+                a_, b_, c_ = l0, ex.muscle_lengths(q + dq), ex.muscle_lengths(q + 2 * dq)
+            elif q[j] + JUMP_STEP > hi[j]:
+                a_, b_, c_ = ex.muscle_lengths(q - 2 * dq), ex.muscle_lengths(q - dq), l0
+            else:
+                a_, b_, c_ = ex.muscle_lengths(q - dq), l0, ex.muscle_lengths(q + dq)
+            jump |= ~(np.abs(a_ - 2 * b_ + c_) <= JUMP_D2)
+        path_fail[r] = off | jump
+        rough[r] = sur.near_opensim_jump(q)
+        n_off += int(off.sum())
+        n_jump += int((jump & ~off).sum())
         for i, j in bad:
             unreliable[r, i, j] = True
         for i in range(nm):
@@ -133,21 +160,28 @@ def main(argv=None) -> int:
         if not cols:
             continue
         sub = ma_err[:, idx][:, :, cols]
-        rel = ~unreliable[:, idx][:, :, cols]
+        failed = path_fail[:, idx][:, :, None].repeat(len(cols), axis=2)
+        rel = ~unreliable[:, idx][:, :, cols] & ~failed
         away = rel & ~near_knot[:, idx][:, :, cols]
-        ang = c_ang[:, idx]
+        ang = np.where(path_fail[:, idx], np.nan, c_ang[:, idx])
+        smooth = rel & ~rough[:, idx][:, :, None].repeat(len(cols), axis=2)
         worst = np.unravel_index(np.nanargmax(np.where(rel, sub, -1)), sub.shape)
         groups[GROUP_NAMES.get(span, "+".join(map(str, span)))] = {
             "muscles": [sur.muscles[i] for i in idx],
             "moment_arm_mm": _stats(sub[rel]),
             "moment_arm_mm_all_entries": _stats(sub),
-            "moment_arm_max_away_from_knots_mm": float(np.max(np.where(away, sub, 0.0))),
+            "moment_arm_mm_smooth_region": _stats(sub[smooth]),
+            "smooth_region_fraction": float(smooth.sum() / max(rel.sum(), 1)),
+            "moment_arm_max_away_from_knots_mm": float(np.nanmax(np.where(away, sub, 0.0))),
+            "exact_path_failures": {sur.muscles[i]: int(path_fail[:, i].sum()) for i in idx if path_fail[:, i].any()},
             "worst": {
                 "muscle": sur.muscles[idx[worst[1]]],
                 "coordinate": COORDINATES[cols[worst[2]]],
                 "posture_deg": np.round(np.degrees(qs[worst[0]]), 2).tolist(),
             },
             "cjrf_angle_deg": _stats(ang[np.isfinite(ang)]),
+            "cjrf_angle_deg_smooth_region": _stats(ang[np.isfinite(ang) & ~rough[:, idx]]),
+            "cjrf_angle_deg_all": _stats(c_ang[:, idx][np.isfinite(c_ang[:, idx])]),
         }
     n_unrel = int(unreliable.sum())
     caps = {}
@@ -163,8 +197,14 @@ def main(argv=None) -> int:
         "surrogate": {"format": meta["format"], "settings": meta["settings"], "build": meta["build"]},
         "groups": groups,
         "exact_unreliable_entries": n_unrel,
-        "all_moment_arm_mm": _stats(ma_err[~unreliable]),
-        "all_cjrf_angle_deg": _stats(c_ang[np.isfinite(c_ang)]),
+        "exact_path_failures": int(path_fail.sum()),
+        "exact_path_off_surface": n_off,
+        "exact_path_jump_near": n_jump,
+        "all_moment_arm_mm": _stats(ma_err[~unreliable & ~path_fail[:, :, None]]),
+        "all_moment_arm_mm_smooth_region": _stats(ma_err[~unreliable & ~(path_fail | rough)[:, :, None]]),
+        "all_cjrf_angle_deg_smooth_region": _stats(c_ang[np.isfinite(c_ang) & ~(path_fail | rough)]),
+        "all_moment_arm_mm_incl_failures": _stats(ma_err),
+        "all_cjrf_angle_deg": _stats(c_ang[np.isfinite(c_ang) & ~path_fail]),
         "hand_position_mm": _stats(hand),
         "hand_jacobian_max_abs_mm_per_rad": _stats(jac),
         "glenoid_frame_angle_deg": _stats(frame),
@@ -192,6 +232,10 @@ def main(argv=None) -> int:
 
 def render(out: dict, a) -> str:
     b = out["surrogate"]["build"]
+    fails: dict[str, int] = {}
+    for g in out["groups"].values():
+        fails.update(g["exact_path_failures"])
+    top = ", ".join(f"{m} {n}" for m, n in sorted(fails.items(), key=lambda kv: -kv[1])[:6]) or "none"
     lines = [
         f"Generated by `.venv/bin/python scripts/check_surrogate.py -n {a.n} --seed {a.seed}` (do not edit by hand).  ",
         f"Model `{out['model']}`; {a.n} random postures over the ranges + the paper's P1-P3; surrogate "
@@ -200,9 +244,14 @@ def render(out: dict, a) -> str:
         f"sampling {b['sample_s']:.0f} s).",
         "",
         "Moment arms |L_surrogate - L_exact| (mm) over every (posture, muscle, coordinate the muscle crosses) "
-        f"entry the exact backend computes reliably ({out['exact_unreliable_entries']} entries where its "
-        "finite differences straddle OpenSim wrapping failures are left out); 'max away' excludes postures "
-        "within 2 deg of the muscle's documented path knots.  C_JRF: angle between the columns (deg).",
+        "entry where the exact backend's path is sound: left out are the "
+        f"{out['exact_path_failures']} (posture, muscle) pairs of {(a.n + 3) * 50} where OpenSim's wrapping "
+        f"fails at or next to the posture ({out['exact_path_off_surface']}: its path length more than 3 mm off "
+        f"the fitted surface; {out['exact_path_jump_near']} more: the exact length jumps within 1.5 deg, a second "
+        f"difference above 1 mm; most often {top}) and {out['exact_unreliable_entries']} entries where its finite "
+        "differences straddle a "
+        "failure (its own warning).  'max away' also excludes postures within 2 deg of the muscle's "
+        "documented path knots.  C_JRF: angle between the columns (deg), same exclusions.",
         "",
         "| muscle group | muscles | MA p50 | MA p99 | MA max | MA max away from knots | worst (muscle, coordinate) | C_JRF p99 (deg) | C_JRF max (deg) |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -216,9 +265,34 @@ def render(out: dict, a) -> str:
         )
     a_ = out["all_moment_arm_mm"]
     c_ = out["all_cjrf_angle_deg"]
+    sm = [
+        "",
+        "The same away from OpenSim's jumps: entries whose grid cell does not touch a sample where the exact "
+        "length jumps (more than 1 mm off the cubic through its neighbours) or was repaired "
+        "(`SurrogateArmModel.near_opensim_jump`); there the surrogate is smooth and the exact backend is not, "
+        "and the spline smears the jump over about a grid cell.",
+        "",
+        "| muscle group | share of entries | MA p50 | MA p99 | MA max | C_JRF p99 (deg) | C_JRF max (deg) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, g in out["groups"].items():
+        ma, ca = g["moment_arm_mm_smooth_region"], g["cjrf_angle_deg_smooth_region"]
+        if not ma.get("n"):
+            continue
+        sm.append(
+            f"| {name} | {100 * g['smooth_region_fraction']:.1f} % | {ma['p50']:.3f} | {ma['p99']:.3f} | "
+            f"{ma['max']:.2f} | " + (f"{ca['p99']:.3f} | {ca['max']:.2f} |" if ca.get("n") else "– | – |")
+        )
+    s_, cs_ = out["all_moment_arm_mm_smooth_region"], out["all_cjrf_angle_deg_smooth_region"]
+    sm.append(f"| all | | {s_['p50']:.3f} | {s_['p99']:.3f} | {s_['max']:.2f} | {cs_['p99']:.3f} | {cs_['max']:.2f} |")
     lines += [
         f"| all | {sum(len(g['muscles']) for g in out['groups'].values())} | {a_['p50']:.3f} | {a_['p99']:.3f} | "
         f"{a_['max']:.2f} | | | {c_['p99']:.3f} | {c_['max']:.2f} |",
+        "",
+        f"Including the failed exact paths: moment arms p50 {out['all_moment_arm_mm_incl_failures']['p50']:.3f}, "
+        f"p99 {out['all_moment_arm_mm_incl_failures']['p99']:.2f} mm (the exact backend's values there are "
+        "not physical: metre-long or jumping paths).",
+        *sm,
         "",
         f"Hand position: p99 {out['hand_position_mm']['p99']:.4f} mm, max {out['hand_position_mm']['max']:.4f} mm; "
         f"hand Jacobian max |diff| {out['hand_jacobian_max_abs_mm_per_rad']['max']:.3f} mm/rad; glenoid frame "

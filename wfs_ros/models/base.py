@@ -114,10 +114,15 @@ def glenoid_frame(gf1: np.ndarray, gf2: np.ndarray, gf3: np.ndarray) -> np.ndarr
     not exactly orthogonal, y_GF is re-orthogonalised against x_GF (a no-op for exact data).
     """
     gf1, gf2, gf3 = (np.asarray(p, dtype=float) for p in (gf1, gf2, gf3))
-    x = np.cross(gf2 - gf3, gf1 - gf3)
-    x /= np.linalg.norm(x)
+    x = _cross(gf2 - gf3, gf1 - gf3)
+    x /= np.sqrt(x @ x)
     y = 0.5 * (gf1 + gf2) - gf3
     y -= x * (x @ y)
-    y /= np.linalg.norm(y)
-    z = np.cross(x, y)
+    y /= np.sqrt(y @ y)
+    z = _cross(x, y)
     return np.column_stack([x, y, z])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross has a large per-call overhead)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

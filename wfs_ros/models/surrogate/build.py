@@ -17,7 +17,7 @@ import numpy as np
 
 from ...conventions import COORDINATES
 from ..base import R_WORLD_FROM_OSIM
-from .fit import fit_grid, repair_spikes
+from .fit import cubic_deviation, fit_grid, repair_spikes
 from .sampling import DEFAULT_BLOCKS, Layout, Task, analyse, axis_nodes, exact_model, grid_postures, run_task
 
 #: version of the surrogate's cached data; a cache of another version is rebuilt
@@ -40,6 +40,9 @@ class Settings:
     #: distance from a robust global polynomial fit above which a sample is a failure (patches)
     gross_length: float = 15e-3
     gross_direction: float = 0.3
+    #: a sample farther than this (m) from the cubic through its neighbours marks OpenSim's
+    #: length as jumping there (see :func:`rough_nodes`)
+    rough_length: float = 1e-3
 
     @classmethod
     def coarse(cls) -> Settings:
@@ -52,6 +55,19 @@ class Settings:
 
 def _chunks(q: np.ndarray, size: int) -> list[np.ndarray]:
     return [q[i : i + size] for i in range(0, len(q), size)]
+
+
+def rough_nodes(nodes, raw: np.ndarray, repaired: np.ndarray, threshold: float) -> np.ndarray:
+    """Grid nodes (per muscle channel) next to which the fit is not a smooth interpolation of
+    OpenSim's lengths: a sample was repaired, or the raw lengths jump (a sample farther than
+    ``threshold`` from the cubic through its neighbours), dilated by one node along each axis
+    (the reach of the spline's local support into the neighbouring cells)."""
+    dmax, _ = cubic_deviation(nodes, raw)
+    rough = ~np.isfinite(raw) | (np.abs(raw - repaired) > 0) | (dmax > threshold)
+    out = rough.copy()
+    for a in range(len(nodes)):
+        out |= np.roll(rough, 1, axis=a) | np.roll(rough, -1, axis=a)
+    return out
 
 
 def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None = None, progress: bool = True):
@@ -100,9 +116,11 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
         lengths = np.concatenate([r["lengths"] for r in results[k]]).reshape(*shape, len(musc))
         cols = np.concatenate([r["cjrf"] for r in results[k]]).reshape(*shape, 3 * len(cj))
         poses = np.concatenate([r["poses"] for r in results[k]]).reshape(*shape, 12 * len(bodies))
+        raw = lengths
         lengths, n_l = repair_spikes(
             nodes, lengths, settings.spike_length, plausible=(0.3, 3.0), gross=settings.gross_length
         )
+        rough = rough_nodes(nodes, raw, lengths, settings.rough_length)
         cols, n_c = repair_spikes(nodes, cols, settings.spike_direction, gross=settings.gross_direction)
         repaired[f"block{k}"] = {"lengths": n_l, "cjrf": n_c}
         unit = np.zeros(len(cj), dtype=bool)
@@ -114,6 +132,9 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
         spl = fit_grid(nodes, values, breaks_of[k])
         prefix = f"b{k}_"
         arrays.update(spl.to_arrays(prefix))
+        arrays[f"{prefix}rough"] = rough
+        for a, x in enumerate(nodes):
+            arrays[f"{prefix}nodes{a}"] = np.asarray(x)
         groups_meta.append(
             {
                 "prefix": prefix,

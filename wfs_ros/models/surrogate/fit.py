@@ -49,26 +49,19 @@ class GridSpline:
             vals.append(b)
             ders.append(db)
         sub = self.coefs[tuple(sl)].reshape(4**d, -1)
-        B = np.array(vals)  # (d, 4)
-        D = np.array(ders)
         if d == 3:
-            b0, b1, b2 = B
-            d0, d1, d2 = D
-            W = np.stack(
-                [
-                    np.einsum("i,j,k->ijk", b0, b1, b2),
-                    np.einsum("i,j,k->ijk", d0, b1, b2),
-                    np.einsum("i,j,k->ijk", b0, d1, b2),
-                    np.einsum("i,j,k->ijk", b0, b1, d2),
-                ]
-            ).reshape(4, 64)
+            (b0, b1, b2), (d0, d1, d2) = vals, ders
+            r0 = np.array((b0, d0, b0, b0))
+            r1 = np.array((b1, b1, d1, b1))
+            r2 = np.array((b2, b2, b2, d2))
+            W = (r0[:, :, None, None] * r1[:, None, :, None] * r2[:, None, None, :]).reshape(4, 64)
         elif d == 2:
-            b0, b1 = B
-            d0, d1 = D
-            W = np.stack([np.outer(b0, b1), np.outer(d0, b1), np.outer(b0, d1)]).reshape(3, 16)
-        elif d == 1:
-            W = np.stack([B[0], D[0]])
+            (b0, b1), (d0, d1) = vals, ders
+            r0 = np.array((b0, d0, b0))
+            r1 = np.array((b1, b1, d1))
+            W = (r0[:, :, None] * r1[:, None, :]).reshape(3, 16)
         else:
+            B, D = np.array(vals), np.array(ders)
             W = np.empty((d + 1,) + (4,) * d)
             for o in range(d + 1):
                 w = D[0] if o == 1 else B[0]
@@ -250,6 +243,35 @@ def gross_outliers(
     return (~ok).reshape(v.shape), fit.reshape(v.shape)
 
 
+def cubic_deviation(nodes: Sequence[np.ndarray], values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Largest and smallest (over the axes) distance of each sample from the cubic through its
+    neighbours (two each side, twins skipped) along an axis; 0 / inf where none can be formed."""
+    v = np.asarray(values, dtype=float)
+    w = v
+    dmax = np.zeros(v.shape)
+    dmin = np.full(v.shape, np.inf)
+    for a, x in enumerate(nodes):
+        x = np.asarray(x, dtype=float)
+        left, right = _neighbours(x)
+        idx = np.arange(len(x))
+        l2, r2 = left[left], right[right]
+        inner = np.flatnonzero((left != idx) & (l2 != left) & (right != idx) & (r2 != right))
+        if not inner.size:
+            continue
+        wm = np.moveaxis(w, a, 0)
+        dev = np.full(wm.shape, np.nan)
+        for i in inner:
+            xs = x[[l2[i], left[i], right[i], r2[i]]]
+            lag = [np.prod([(x[i] - xs[m]) / (xs[k] - xs[m]) for m in range(4) if m != k]) for k in range(4)]
+            pred = lag[0] * wm[l2[i]] + lag[1] * wm[left[i]] + lag[2] * wm[right[i]] + lag[3] * wm[r2[i]]
+            dev[i] = np.abs(wm[i] - pred)
+        dev = np.moveaxis(dev, 0, a)
+        known = np.isfinite(dev)
+        dmax = np.where(known, np.fmax(dmax, dev), dmax)
+        dmin = np.where(known, np.fmin(dmin, dev), dmin)
+    return dmax, dmin
+
+
 def repair_spikes(
     nodes: Sequence[np.ndarray], values: np.ndarray, threshold, plausible=None, gross=None
 ) -> tuple[np.ndarray, int]:
@@ -273,28 +295,7 @@ def repair_spikes(
     if gross is not None:
         far, smooth = gross_outliers(nodes, np.where(bad, np.nan, v), gross)
         bad |= far
-    w = np.where(bad, np.nan, v)
-    dmax = np.zeros(v.shape)
-    dmin = np.full(v.shape, np.inf)
-    for a, x in enumerate(nodes):
-        x = np.asarray(x, dtype=float)
-        left, right = _neighbours(x)
-        idx = np.arange(len(x))
-        l2, r2 = left[left], right[right]
-        inner = np.flatnonzero((left != idx) & (l2 != left) & (right != idx) & (r2 != right))
-        if not inner.size:
-            continue
-        wm = np.moveaxis(w, a, 0)
-        dev = np.full(wm.shape, np.nan)
-        for i in inner:
-            xs = x[[l2[i], left[i], right[i], r2[i]]]
-            lag = [np.prod([(x[i] - xs[m]) / (xs[k] - xs[m]) for m in range(4) if m != k]) for k in range(4)]
-            pred = lag[0] * wm[l2[i]] + lag[1] * wm[left[i]] + lag[2] * wm[right[i]] + lag[3] * wm[r2[i]]
-            dev[i] = np.abs(wm[i] - pred)
-        dev = np.moveaxis(dev, 0, a)
-        known = np.isfinite(dev)
-        dmax = np.where(known, np.fmax(dmax, dev), dmax)
-        dmin = np.where(known, np.fmin(dmin, dev), dmin)
+    dmax, dmin = cubic_deviation(nodes, np.where(bad, np.nan, v))
     bad |= (dmax > thr) & (dmin > thr / 2)
     base = smooth if smooth is not None else np.zeros(v.shape)
     v = v - base  # the residual from the global fit is inpainted (smooth where the fit is good)

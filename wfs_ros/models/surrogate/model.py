@@ -22,6 +22,9 @@ from ...conventions import COORDINATES, N_COORDS
 from ..base import ArmModel, ArmState, ModelError, glenoid_frame
 from .fit import GridSpline
 
+_EYE4 = np.eye(4)
+_ZERO_DT = np.zeros((N_COORDS, 4, 4))
+
 
 class SurrogateArmModel(ArmModel):
     """Fitted surrogate of an OpenSim arm model (built by :func:`~wfs_ros.models.surrogate.load_surrogate`)."""
@@ -49,12 +52,18 @@ class SurrogateArmModel(ArmModel):
         if self.max_isometric_force.shape != (nm,) or self._base_lengths.shape != (nm,):
             raise ValueError("surrogate arrays do not match its muscles")
         self._groups = []
+        self._rough = []
         for g in meta["groups"]:
             blk = self.blocks[int(g["block"])]
             spl = GridSpline.from_arrays(arrays, g["prefix"], len(blk))
             nl, nc, nb = len(g["muscles"]), len(g["cjrf"]), len(g["bodies"])
             if spl.coefs.shape[-1] != nl + 3 * nc + 12 * nb:
                 raise ValueError("surrogate spline channels do not match its layout")
+            nodes = [np.asarray(arrays[f"{g['prefix']}nodes{a}"], dtype=float) for a in range(len(blk))]
+            rough = np.asarray(arrays[f"{g['prefix']}rough"], dtype=bool)
+            if rough.shape != (*(len(x) for x in nodes), nl):
+                raise ValueError("surrogate rough-node mask does not match its grid")
+            self._rough.append((np.asarray(blk), nodes, rough, np.asarray(g["muscles"], dtype=int)))
             self._groups.append(
                 (
                     np.asarray(blk),
@@ -138,9 +147,9 @@ class SurrogateArmModel(ArmModel):
         world: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for name, ref, _ in self._bodies:
             blk, P = rel[name]
-            T = np.eye(4)
+            T = _EYE4.copy()
             T[:3] = P[0]
-            dT = np.zeros((N_COORDS, 4, 4))
+            dT = _ZERO_DT.copy()
             dT[blk, :3] = P[1:]
             if ref:
                 T0, dT0 = world[ref]
@@ -186,6 +195,20 @@ class SurrogateArmModel(ArmModel):
             model_name=self.name,
             weight_distal=self._weight.copy(),
         )
+
+    def near_opensim_jump(self, q: Sequence[float]) -> np.ndarray:
+        """(m,) bool: muscles whose fit at ``q`` lies in a grid cell next to samples where
+        OpenSim's path length jumps or failed (wrapping), i.e. where the surrogate is smooth but
+        the exact backend is not."""
+        q = self.check_q(q)
+        out = np.zeros(len(self.muscles), dtype=bool)
+        for blk, nodes, rough, mus in self._rough:
+            cell = []
+            for a, x in enumerate(nodes):
+                i = int(np.clip(np.searchsorted(x, q[blk[a]]), 1, len(x) - 1))
+                cell.append(slice(i - 1, i + 1))
+            out[mus] |= rough[tuple(cell)].reshape(-1, len(mus)).any(axis=0)
+        return out
 
     def muscle_lengths(self, q: Sequence[float]) -> np.ndarray:
         """Fitted path lengths (m) at ``q``: one term per block a muscle crosses."""
