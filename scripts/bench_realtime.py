@@ -123,7 +123,9 @@ def pycapacity_times(model, Q, opts, n):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="myoarm", help="myoarm, PATH.osim or both")
+    ap.add_argument(
+        "--model", default="myoarm", help="myoarm, PATH.osim, surrogate:PATH.osim (its fitted surrogate) or both"
+    )
     ap.add_argument("--cycles", type=int, default=0, help="limit the number of samples (0 = all)")
     ap.add_argument("--constraints", default="disloc+comp")
     ap.add_argument("--tol", type=float, default=1.0)
@@ -158,8 +160,8 @@ def main(argv=None):
         entry = {}
         for speed in (1, 4):
             Qs = Q[::speed]
-            if "osim" in spec:
-                Qs = Qs[:100]  # the OpenSim backend's matrices take ~0.1 s each
+            if spec.endswith(".osim") and not spec.startswith("surrogate:"):
+                Qs = Qs[:100]  # the exact OpenSim backend's matrices take ~0.1 s each
             entry[f"speed_{speed}x"] = summarize(replay(model, Qs, opts))
         cold = cold_times(model, Q, opts, args.cold_samples)
         entry["cold_p50_ms"] = float(np.median(cold[:, 0]) * 1e3)

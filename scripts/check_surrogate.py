@@ -74,12 +74,71 @@ def capacities(model, q) -> dict[str, float]:
     return compute_wfs(model.state(q), WFSOptions()).named_capacity()
 
 
+_MODELS: dict = {}
+
+
+def _evaluate_chunk(job) -> dict[str, np.ndarray]:
+    """Both backends at the postures of one chunk (run in a worker process)."""
+    osim, qs = job
+    warnings.simplefilter("ignore", RuntimeWarning)
+    if osim not in _MODELS:
+        _MODELS[osim] = (OpenSimArmModel(osim), load_surrogate(osim, progress=False))
+    ex, sur = _MODELS[osim]
+    lo, hi = ex.ranges[:, 0], ex.ranges[:, 1]
+    n, nm, nc = len(qs), len(sur.muscles), len(COORDINATES)
+    out = {
+        "ma_err": np.zeros((n, nm, nc)),
+        "unreliable": np.zeros((n, nm, nc), dtype=bool),
+        "path_fail": np.zeros((n, nm), dtype=bool),
+        "off": np.zeros((n, nm), dtype=bool),
+        "jump": np.zeros((n, nm), dtype=bool),
+        "rough": np.zeros((n, nm), dtype=bool),
+        "c_ang": np.full((n, nm), np.nan),
+        **{k: np.zeros(n) for k in ("hand", "jac", "frame", "tau", "t_ex", "t_su")},
+    }
+    for r, q in enumerate(qs):
+        t = time.perf_counter()
+        e = ex.state(q)
+        out["t_ex"][r] = time.perf_counter() - t
+        for m, c in ex.last_unreliable:
+            out["unreliable"][r, sur.muscles.index(m), COORDINATES.index(c)] = True
+        t = time.perf_counter()
+        s = sur.state(q)
+        out["t_su"][r] = time.perf_counter() - t
+        out["ma_err"][r] = np.abs(s.L - e.L) * 1e3
+        # OpenSim's own path at q has failed (wrapping: its length is off the fitted surface), or
+        # jumps within JUMP_STEP of q (second difference of the lengths along a coordinate)
+        l0 = ex.muscle_lengths(q)
+        off = ~(np.abs(l0 - sur.muscle_lengths(q)) <= PATH_FAIL)
+        jump = np.zeros(nm, dtype=bool)
+        for j in range(nc):
+            dq = np.zeros(nc)
+            dq[j] = JUMP_STEP
+            if q[j] - JUMP_STEP < lo[j]:
+                a_, b_, c_ = l0, ex.muscle_lengths(q + dq), ex.muscle_lengths(q + 2 * dq)
+            elif q[j] + JUMP_STEP > hi[j]:
+                a_, b_, c_ = ex.muscle_lengths(q - 2 * dq), ex.muscle_lengths(q - dq), l0
+            else:
+                a_, b_, c_ = ex.muscle_lengths(q - dq), l0, ex.muscle_lengths(q + dq)
+            jump |= ~(np.abs(a_ - 2 * b_ + c_) <= JUMP_D2)
+        out["off"][r], out["jump"][r], out["path_fail"][r] = off, jump, off | jump
+        out["rough"][r] = sur.near_opensim_jump(q)
+        cross = np.linalg.norm(e.C_JRF, axis=0) > 1e-9
+        out["c_ang"][r, cross] = _angle_deg(s.C_JRF[:, cross], e.C_JRF[:, cross])
+        out["hand"][r] = np.linalg.norm(s.hand - e.hand) * 1e3
+        out["jac"][r] = np.abs(s.J - e.J).max() * 1e3
+        out["frame"][r] = np.degrees(np.arccos(np.clip((np.trace(s.R_0_GF.T @ e.R_0_GF) - 1) / 2, -1, 1)))
+        out["tau"][r] = np.abs(s.tau_bias - e.tau_bias).max()
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-n", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--osim", default=str(default_osim_path()))
     ap.add_argument("--json", default="out/surrogate_check.json")
+    ap.add_argument("--workers", type=int, default=1, help="processes evaluating the postures")
     ap.add_argument(
         "--doc", default="docs/surrogate.md", help="markdown file whose marked section is rewritten ('' = none)"
     )
@@ -103,55 +162,26 @@ def main(argv=None) -> int:
     for key, xs in meta["build"]["breakpoints"].items():
         mu, co = key.split(":")
         knots[sur.muscles.index(mu), COORDINATES.index(co)] = list(np.radians(xs))
-    ma_err = np.zeros((len(qs), nm, len(COORDINATES)))
-    unreliable = np.zeros_like(ma_err, dtype=bool)
+    chunks = np.array_split(np.arange(len(qs)), max(1, a.workers) * 4)
+    jobs = [(a.osim, qs[c]) for c in chunks]
+    if a.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(a.workers) as pool:
+            parts = list(pool.map(_evaluate_chunk, jobs))
+    else:
+        parts = [_evaluate_chunk(j) for j in jobs]
+    res = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    ma_err, unreliable, path_fail, rough = res["ma_err"], res["unreliable"], res["path_fail"], res["rough"]
+    c_ang, hand, jac, frame, tau = res["c_ang"], res["hand"], res["jac"], res["frame"], res["tau"]
+    n_off, n_jump = int(res["off"].sum()), int((res["jump"] & ~res["off"]).sum())
+    t_ex, t_su = float(res["t_ex"].sum()), float(res["t_su"].sum())
     near_knot = np.zeros_like(ma_err, dtype=bool)
-    c_ang = np.full((len(qs), nm), np.nan)
-    path_fail = np.zeros((len(qs), nm), dtype=bool)
-    rough = np.zeros((len(qs), nm), dtype=bool)
-    hand, jac, frame, tau = [], [], [], []
-    t_ex = t_su = 0.0
-    n_off = n_jump = 0
     for r, q in enumerate(qs):
-        t = time.perf_counter()
-        e = ex.state(q)
-        t_ex += time.perf_counter() - t
-        bad = {(sur.muscles.index(m), COORDINATES.index(c)) for m, c in ex.last_unreliable}
-        t = time.perf_counter()
-        s = sur.state(q)
-        t_su += time.perf_counter() - t
-        ma_err[r] = np.abs(s.L - e.L) * 1e3
-        # OpenSim's own path at q has failed (wrapping: its length is off the fitted surface), or
-        # jumps within JUMP_STEP of q (second difference of the lengths along a coordinate)
-        l0 = ex.muscle_lengths(q)
-        off = ~(np.abs(l0 - sur.muscle_lengths(q)) <= PATH_FAIL)
-        jump = np.zeros(nm, dtype=bool)
-        for j in range(len(COORDINATES)):
-            dq = np.zeros(len(COORDINATES))
-            dq[j] = JUMP_STEP
-            if q[j] - JUMP_STEP < lo[j]:
-                a_, b_, c_ = l0, ex.muscle_lengths(q + dq), ex.muscle_lengths(q + 2 * dq)
-            elif q[j] + JUMP_STEP > hi[j]:
-                a_, b_, c_ = ex.muscle_lengths(q - 2 * dq), ex.muscle_lengths(q - dq), l0
-            else:
-                a_, b_, c_ = ex.muscle_lengths(q - dq), l0, ex.muscle_lengths(q + dq)
-            jump |= ~(np.abs(a_ - 2 * b_ + c_) <= JUMP_D2)
-        path_fail[r] = off | jump
-        rough[r] = sur.near_opensim_jump(q)
-        n_off += int(off.sum())
-        n_jump += int((jump & ~off).sum())
-        for i, j in bad:
-            unreliable[r, i, j] = True
         for i in range(nm):
             for j in range(len(COORDINATES)):
                 if knots[i, j] and np.min(np.abs(np.asarray(knots[i, j]) - q[j])) < KNOT_BAND:
                     near_knot[r, i, :] = True
-        cross = np.linalg.norm(e.C_JRF, axis=0) > 1e-9
-        c_ang[r, cross] = _angle_deg(s.C_JRF[:, cross], e.C_JRF[:, cross])
-        hand.append(np.linalg.norm(s.hand - e.hand) * 1e3)
-        jac.append(np.abs(s.J - e.J).max() * 1e3)
-        frame.append(np.degrees(np.arccos(np.clip((np.trace(s.R_0_GF.T @ e.R_0_GF) - 1) / 2, -1, 1))))
-        tau.append(np.abs(s.tau_bias - e.tau_bias).max())
     groups = {}
     spans = [tuple(b) for b in meta["muscle_blocks"]]
     for span in sorted(set(spans), key=lambda s: (len(s), s)):
@@ -191,8 +221,15 @@ def main(argv=None) -> int:
             k: {"exact_N": ce[k], "surrogate_N": cs[k], "rel_diff": (cs[k] - ce[k]) / ce[k] if ce[k] else float("nan")}
             for k in ce
         }
+    # the exact backend's own sensitivity next to posture 3 (OpenSim's wrap switches of PECM2 nearby)
+    p3 = {}
+    for dd in ((0, 0, 1), (0, 0, 2), (0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0)):
+        q = paper["posture3"] + np.radians([*dd, 0, 0, 0, 0])
+        ce, cs = capacities(ex, q), capacities(sur, q)
+        p3[f"{dd[0]:+d},{dd[1]:+d},{dd[2]:+d}"] = {"exact_N": ce, "surrogate_N": cs}
     out = {
         "model": Path(a.osim).name,
+        "posture3_neighbourhood_deg_elv_se_rot": p3,
         "postures": {"random": int(a.n), "seed": int(a.seed), "paper": list(paper)},
         "surrogate": {"format": meta["format"], "settings": meta["settings"], "build": meta["build"]},
         "groups": groups,
@@ -307,6 +344,23 @@ def render(out: dict, a) -> str:
     for p, c in out["paper_capacities"].items():
         cells = [f"{v['surrogate_N']:.1f} / {v['exact_N']:.1f} ({100 * v['rel_diff']:+.2f} %)" for v in c.values()]
         lines.append(f"| {p} | " + " | ".join(cells) + f" | {100 * out['paper_capacity_max_abs_rel_diff'][p]:.2f} % |")
+    ref = out["paper_capacities"]["posture3"]
+    lines += [
+        "",
+        "Next to posture 3 (offsets in degrees of elv_angle, shoulder_elv, shoulder_rot), back and down (N), "
+        "exact / surrogate; the exact backend's own change from posture 3 in brackets:",
+        "",
+        "| offset | back | down |",
+        "|---|---|---|",
+    ]
+    for k, v in out["posture3_neighbourhood_deg_elv_se_rot"].items():
+        cells = []
+        for d in ("back", "down"):
+            e0 = ref[d]["exact_N"]
+            cells.append(
+                f"{v['exact_N'][d]:.1f} / {v['surrogate_N'][d]:.1f} ({100 * (v['exact_N'][d] - e0) / e0:+.1f} %)"
+            )
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
     t = out["time_per_posture_ms"]
     lines += [
         "",
