@@ -93,6 +93,18 @@ def test_capacity_json_contract():
     assert set(out["named_capacity"]) == {"front", "back", "up", "down", "left", "right"}
 
 
+def test_capacity_left_side_is_the_mirror():
+    """``--side left``: the right arm mirrored through the sagittal plane; left and right swap."""
+    args = ["capacity", "--model", "myoarm", "--posture-deg", *P1, "--tol", "1", "--json"]
+    right, left = (json.loads(wfs(*args, "--side", side).stdout) for side in ("right", "left"))
+    assert right["side"] == "right" and left["side"] == "left" and left["status"] == "ok"
+    swap = {"left": "right", "right": "left"}
+    for name, cap in right["named_capacity"].items():
+        assert left["named_capacity"][swap.get(name, name)] == pytest.approx(cap, rel=0.01, abs=1.0), name
+    # identical glenoid-frame loads of mirrored forces: the largest compression is the same
+    assert min(np.array(left["jrf_gf"])[:, 0]) == pytest.approx(min(np.array(right["jrf_gf"])[:, 0]), rel=0.02)
+
+
 @pytest.mark.parametrize(
     "args,needle",
     [
@@ -102,6 +114,7 @@ def test_capacity_json_contract():
         (["matrices", "--model", "myoarm", "--posture-deg", "10", "20", "0", "70", "0", "0", "300"], "outside"),
         (["capacity", "--model", "myoarm", "--posture-deg", *P1, "--constraints", "all"], "invalid choice"),
         (["capacity", "--model", "myoarm", "--posture-deg", *P1, "--tol", "-1"], "tol"),
+        (["capacity", "--model", "myoarm", "--posture-deg", *P1, "--side", "middle"], "invalid choice"),
     ],
 )
 def test_errors_are_one_line_exit_2(args, needle):

@@ -36,12 +36,19 @@ def _posture(args, model) -> np.ndarray:
 
 def _load(args):
     from ..models import load_model
+    from ..models.mirror import for_side
 
-    return load_model(args.model, forces=args.forces)
+    return for_side(load_model(args.model, forces=args.forces), args.side)
 
 
 def _add_model_args(p):
     p.add_argument("--model", default="myoarm", help="myoarm (embedded, default) or PATH.osim")
+    p.add_argument(
+        "--side",
+        choices=("right", "left"),
+        default="right",
+        help="arm side: right (default) or left (the right model mirrored through the sagittal plane, y -> -y)",
+    )
     p.add_argument(
         "--posture-deg",
         nargs="+",
@@ -97,6 +104,7 @@ def cmd_capacity(args) -> int:
     out = res.to_json_dict()
     out["constraints"] = args.constraints
     out["model"] = state.model_name
+    out["side"] = args.side
     out["posture_rad"] = state.q.tolist()
     if args.json:
         print(json.dumps(out))
