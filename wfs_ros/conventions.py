@@ -71,6 +71,8 @@ class Status(StrEnum):
     SUPERSEDED = "superseded"  # not computed: a newer joint state arrived first
     STAMP_DROPPED = "stamp_dropped"  # not computed: older than an already accepted stamp
     INTERNAL_ERROR = "internal_error"  # not computed: unexpected error (see the text and the log)
+    POSE_STALE = "pose_stale"  # not computed: no thorax pose within pose_timeout before the stamp
+    POSE_INVALID = "pose_invalid"  # not computed: the thorax pose for the stamp is not valid (reason in the text)
 
     @property
     def code(self) -> int:
@@ -99,5 +101,7 @@ _CODES: dict[Status, int] = {
     Status.SUPERSEDED: 8,
     Status.STAMP_DROPPED: 9,
     Status.INTERNAL_ERROR: 10,
+    Status.POSE_STALE: 11,
+    Status.POSE_INVALID: 12,
 }
 _BY_CODE: dict[int, Status] = {i: s for s, i in _CODES.items()}

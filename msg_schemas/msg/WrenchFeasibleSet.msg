@@ -3,12 +3,15 @@
 # wfs_msgs/WrenchCapacity carries the compact part a controller needs (same status codes).
 #
 # Arrays of vectors are flat: 3 numbers per vector (4 per face plane), row after row.
-# Units: SI (N, m, s, rad).  Every vector is expressed in the model world frame unless a
-# field says otherwise: thorax-fixed, REP-103 (x anterior, y left, z up), origin at the right
-# sternoclavicular joint centre.
+# Units: SI (N, m, s, rad).  Frames: every vector and point is in the output frame,
+# header.frame_id, unless a field says otherwise: the robot's frame when the node's parameter
+# base_frame is set, else the thorax-fixed model world frame (REP-103: x anterior, y left, z up,
+# origin at the right sternoclavicular joint centre).  In the output frame: hand_position,
+# vertices, the face normals (offsets are frame-independent: forces are free vectors) and
+# directions; in the glenoid-fossa frame: jrf_gf.  named_directions are the subject's (thorax) own.
 
 # stamp    = the sensor_msgs/JointState stamp this set answers (not the compute time);
-# frame_id = the model world frame (thorax-fixed, REP-103).
+# frame_id = the output frame (base_frame, else the thorax-fixed model world frame).
 std_msgs/Header header
 
 # ---- status -------------------------------------------------------------------------------
@@ -23,6 +26,8 @@ uint8 STATUS_DEGENERATE=7     # the feasible forces span fewer than 3 dimensions
 uint8 STATUS_SUPERSEDED=8     # not computed: a newer joint state arrived before this one was processed
 uint8 STATUS_STAMP_DROPPED=9  # not computed: stamp older than an already accepted one (out of order)
 uint8 STATUS_INTERNAL_ERROR=10 # not computed: unexpected error in the node (see status_text and the log)
+uint8 STATUS_POSE_STALE=11     # not computed: no thorax pose within pose_timeout at or before the stamp
+uint8 STATUS_POSE_INVALID=12   # not computed: the thorax pose for the stamp is invalid (reason in status_text)
 # Only STATUS_OK, STATUS_ITERATION_CAP and STATUS_INPUT_CLAMPED carry a polytope; every other
 # status has empty geometry and NaN capacities.
 uint8 status                  # one of the STATUS_* codes above
@@ -43,9 +48,9 @@ float64 compute_time          # s, wall-clock time of the computation
 bool warm_start               # true if seeded from the previous set
 
 # ---- geometry -----------------------------------------------------------------------------
-geometry_msgs/Point hand_position   # m, hand point in the model world frame
+geometry_msgs/Point hand_position   # m, hand point, output frame
 
-# The polytope lives in force space: a vertex is a force vector F at the hand (N), model world
+# The polytope lives in force space: a vertex is a force vector F at the hand (N), output
 # frame, not a position.
 float64[] vertices                  # N, 3 per vertex (x, y, z)
 uint32[] triangles                  # indices into the vertices, 3 per face, counter-clockwise
@@ -62,7 +67,7 @@ float64[] jrf_gf
 float64[] shear_compression_ratio   # per vertex: |shear| / |compression| = sqrt(y^2+z^2)/|x| of jrf_gf
 
 # ---- capacities along directions ----------------------------------------------------------
-float64[] directions                # unit, 3 per direction: the configured output directions
+float64[] directions                # unit, 3 per direction: the configured output directions, output frame
 float64[] capacities                # N, max force magnitude along each of directions
-string[] named_directions           # "front", "back", "up", "down", "left", "right"
+string[] named_directions           # "front", "back", "up", "down", "left", "right": the subject's (thorax) directions
 float64[] named_capacities          # N, max force along each of named_directions

@@ -350,6 +350,18 @@ def test_schema(msgs):
         assert getattr(WrenchCapacity, name) == value, name
 
 
+def test_every_status_is_in_both_messages(msgs):
+    """Each conventions.Status is the STATUS_<NAME> constant of both messages, same value."""
+    from wfs_ros.conventions import Status
+
+    WrenchFeasibleSet, _, WrenchCapacity = msgs
+    for s in Status:
+        for cls in (WrenchFeasibleSet, WrenchCapacity):
+            assert getattr(cls, f"STATUS_{s.name}") == s.code, (cls.__name__, s)
+    assert Status.POSE_STALE.code == 11 and Status.POSE_INVALID.code == 12
+    assert not Status.POSE_STALE.has_geometry and not Status.POSE_INVALID.has_geometry
+
+
 def test_serialization_roundtrip(msgs):
     """In-process CDR round trip: loads the generated C type support of wfs_msgs."""
     from rclpy.serialization import deserialize_message, serialize_message

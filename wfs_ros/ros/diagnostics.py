@@ -27,6 +27,8 @@ BAD_STATUSES = (
     Status.INFEASIBLE,
     Status.GH_INFEASIBLE,
     Status.DEGENERATE,
+    Status.POSE_STALE,
+    Status.POSE_INVALID,
 )
 
 
