@@ -18,6 +18,8 @@
   ros__parameters:
     # ---- model [startup] -------------------------------------------------------------------
     model: myoarm              # 'myoarm' (embedded MuJoCo MyoArm) or a path to an OpenSim .osim file
+    side: right                # right | left: the left arm is the right model mirrored through the
+                               #   thorax's sagittal plane (y -> -y), joint names '<coordinate>_l'
     forces: constant           # muscle force model: constant | hill
     hand_body: ""              # '' = the model's default hand body
     # hand_point: [0.0, 0.0, 0.0]   # m, in hand_body (or the model's hand reference body);
@@ -35,16 +37,18 @@
     lp: highs                  # highs | osqp | scipy
     gravity: false             # include segment weights (the paper neglects them)
     warm_start: true           # seed each cycle with the previous one
-    # capacity directions in the model world frame (x anterior, y left, z up), 3 numbers each
+    # capacity directions in the output frame (base_frame if set, else the thorax frame:
+    # x anterior, y left, z up), 3 numbers each
     output_directions: [1.0, 0.0, 0.0,   0.0, 0.0, 1.0,   0.0, 1.0, 0.0]   # front, up, left
 
     # ---- input ---------------------------------------------------------------------------
-    input_topic: /human/joint_states   # [startup] sensor_msgs/JointState, radians
+    input_topic: joint_states          # [startup] sensor_msgs/JointState, radians; relative: in the node's
+                                       #   namespace (-r __ns:=/left -> /left/joint_states)
     qos_depth: 1000                    # [startup] subscription depth: covers 1 s of 1 kHz input while the
                                        #   executor waits for the Python GIL during a cycle (an overflow would lose
                                        #   messages before the node counts them; the node still computes the newest only)
     # joint_map: ["r_shoulder_elevation=shoulder_elv"]  # [startup] extra 'source=coordinate' entries;
-    #   the defaults map each model coordinate name and its '_r' variant to itself
+    #   the defaults map each model coordinate name and its '_r' ('_l' with side: left) variant to itself
     out_of_range: clamp                # clamp | reject, always reported in the status
     # Input policy: NaN/inf, missing or ambiguous joints, wrong lengths -> answered "rejected"
     # with the reason; extra joints ignored; zero stamp rejected, out-of-order "stamp_dropped",
@@ -53,7 +57,16 @@
     future_stamp_tolerance: 1.0        # s; stamps further ahead of the node clock are processed, reported
 
     # ---- outputs --------------------------------------------------------------------------
-    frame_id: wfs_model_world          # frame of every output (thorax-fixed model world frame)
+    frame_id: ""                       # id of the thorax (model world) frame, the outputs' frame_id without a
+                                       #   base_frame; "" = "<namespace/node name>/thorax", e.g. wfs_node/thorax
+
+    # ---- robot frame ------------------------------------------------------------------------
+    base_frame: ""                     # [startup] the robot's frame: every output in it, with it as frame_id;
+                                       #   "" = outputs stay in the thorax frame
+    thorax_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]   # thorax pose in base_frame: x y z (m) qx qy qz qw
+    thorax_pose_topic: ""              # [startup] geometry_msgs/PoseStamped of the thorax in base_frame
+                                       #   (e.g. motion capture); "" = the fixed thorax_pose
+    pose_timeout: 0.1                  # s; a streamed pose older than this before the joint state: pose_stale
     marker_scale: 0.001                # m per N of the RViz marker / rerun mesh (1 mm per N)
     capacity_topic: ~/capacity         # [startup] wfs_msgs/WrenchCapacity, every input stamp
     output_topic: ~/wfs                # [startup] wfs_msgs/WrenchFeasibleSet, built only when subscribed

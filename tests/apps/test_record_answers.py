@@ -194,7 +194,7 @@ def recorded(tmp_path_factory):
 
 def test_bag_holds_inputs_and_one_answer_per_input(recorded):
     bag, stamps, summary = recorded
-    assert summary["counts"] == {"/human/joint_states": N, CAP: N, WFS: N}
+    assert summary["counts"] == {"/joint_states": N, CAP: N, WFS: N}
     assert {r.stamp_ns for r in read_joint_states(bag)} == stamps
 
     from wfs_ros.apps.playback.answers import read_topic

@@ -132,7 +132,7 @@ class _Checker(SpinningNode):
         super().__init__("wfs_colcon_checker", DOMAIN)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.answers: dict[int, object] = {}
-        self.pub = self.node.create_publisher(JointState, "/human/joint_states", qos)
+        self.pub = self.node.create_publisher(JointState, "/joint_states", qos)
         self.sub = self.node.create_subscription(WrenchCapacity, "/wfs_node/capacity", self._on, qos)
         self.start()
 

@@ -105,7 +105,7 @@ class Checker(SpinningNode):
 
         self.diags: list = []
         self.sub_diag = self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, 10)
-        self.pub = self.node.create_publisher(JointState, "/human/joint_states", qos)
+        self.pub = self.node.create_publisher(JointState, "/joint_states", qos)
         self.max_force = self.node.create_client(MaxForce, "/wfs_node/max_force")
         self.set_params = self.node.create_client(SetParameters, "/wfs_node/set_parameters")
         self.start()
@@ -216,7 +216,7 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
                 "wfs_ros.apps.playback.player",
                 str(bag),
                 "--topic",
-                "/human/joint_states",
+                "/joint_states",
                 "--rate",
                 "1",
                 "--wait-subscribers",
@@ -274,7 +274,7 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
     for a in computed:
         q_in = inputs[_stamp(a)]
         assert np.array_equal(np.array(a.coordinates), q_in)  # the posture used is the input's
-        assert a.header.frame_id == "wfs_model_world" and a.constraints == "disloc+comp"
+        assert a.header.frame_id == "wfs_node/thorax" and a.constraints == "disloc+comp"
         ref = eng.compute(q_in)
         res = ref.result
         V = np.array(a.vertices).reshape(-1, 3)

@@ -366,7 +366,11 @@ def test_runtime_parameters_refused_with_reason(inproc):
         "polygon": "bogus",
         "out_of_range": "ignore",
         "output_directions": [0.0, 0.0, 0.0],
-        "frame_id": "  ",
+        "thorax_pose": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0],
+        "pose_timeout": 0.0,
+        "base_frame": "base_link",
+        "thorax_pose_topic": "pose",
+        "side": "left",
         "model": "/tmp/other.osim",
         "qos_depth": 5,
         "input_topic": "/other",
@@ -632,7 +636,7 @@ class Checker(SpinningNode):
         self.sub = self.node.create_subscription(W, "/wfs_node/wfs", self._on, qos)
         self.sub_cap = self.node.create_subscription(WrenchCapacity, "/wfs_node/capacity", self._on_cap, qos)
         self.sub_diag = self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.pub = self.node.create_publisher(JointState, "/human/joint_states", qos)
+        self.pub = self.node.create_publisher(JointState, "/joint_states", qos)
         self.start()
 
     def _on(self, m):

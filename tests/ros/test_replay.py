@@ -66,7 +66,7 @@ class Watcher(SpinningNode):
     def _on_diag(self, m):
         with self.lock:
             for st in m.status:
-                if st.name.startswith("wfs_node"):
+                if st.name.startswith("/wfs_node:"):
                     self.diags.append((st.level, st.message, {kv.key: kv.value for kv in st.values}))
 
     def latest_diag(self):

@@ -44,7 +44,7 @@ from ..ros.spinning import SpinningNode, wait_until
 
 PKG = Path(__file__).resolve().parents[1]
 DEFAULT_BAG = PKG / "data" / "recordings" / "paper_postures"
-INPUT_TOPIC = "/human/joint_states"
+INPUT_TOPIC = "/joint_states"  # the node's relative input topic in the root namespace
 OUTPUT_TOPIC = "/wfs_node/wfs"
 CAPACITY_TOPIC = "/wfs_node/capacity"
 

@@ -4,7 +4,10 @@ The subscription callback only puts the message into a newest-only slot.  The wo
 everything stored since its last cycle: all but the newest are answered at once as
 superseded (no geometry); the newest goes through the input layer (:mod:`.inputs`), is
 computed by the capacity engine and answered.  A failed cycle drops the warm-start state and
-replaces the LP backend.  Every model and engine call happens on this thread: with
+replaces the LP backend.  With a ``base_frame``, each computed input first gets its thorax pose
+(:mod:`.frames`: fixed, or the newest streamed one at or before its stamp; a stale or invalid pose
+is answered with its status, not computed) and the answer is built from the cycle expressed in
+that frame (:func:`.frames.express`).  Every model and engine call happens on this thread: with
 ``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
 answer is published, and only the finished result goes to the rerun sink.
 """
@@ -15,8 +18,6 @@ import threading
 import time
 from dataclasses import dataclass
 from typing import Any
-
-import numpy as np
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
@@ -30,6 +31,7 @@ from .convert import (
     status_only_message,
     wfs_message,
 )
+from .frames import OutputFrame, PoseBuffer, express, resolve
 from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
 from .params import RuntimeConfig
 
@@ -77,14 +79,18 @@ class CycleWorker:
         max_rate: float = 0.0,
         free_engine=None,
         rerun=None,
+        poses: PoseBuffer | None = None,
     ):
         self.engine, self.free_engine, self.rerun = engine, free_engine, rerun
         self.inputs, self.stats, self.out, self.log = inputs, stats, outputs, logger
         self.model_name = model_name
+        self.poses = poses  # the streamed thorax poses (None: fixed pose or no base frame)
         self.slot = LatestSlot()
         self._lock = threading.Lock()  # guards _config and latest
         self._config = config
-        self.latest = None  # (stamp_ns, Cycle) of the newest good cycle: what the service answers at
+        # (stamp_ns, Cycle in the thorax frame, its OutputFrame) of the newest good cycle: what the
+        # service answers at
+        self.latest: tuple[int, Any, OutputFrame] | None = None
         self._min_period = 1.0 / max_rate if max_rate > 0 else 0.0
         self._last_cycle = 0.0
         self._stop = threading.Event()
@@ -151,8 +157,6 @@ class CycleWorker:
         if cfg.options != eng.options or cfg.warm != eng.warm:
             eng.set_options(cfg.options)
             eng.warm = cfg.warm
-        if cfg.directions.shape != eng.directions.shape or not np.array_equal(cfg.directions, eng.directions):
-            eng.directions = cfg.directions
         if self.free_engine is not None:
             free = cfg.options.with_(constraints="none")
             if free != self.free_engine.options or cfg.warm != self.free_engine.warm:
@@ -223,6 +227,14 @@ class CycleWorker:
             if d.future:
                 self.stats.count("future_stamp")
                 self.log.warning(d.reason, throttle_duration_sec=5.0)
+            pose = resolve(stamp, cfg, self.poses)
+            frame = pose.frame
+            if frame is None:  # stale or invalid thorax pose: its status, not computed
+                answered = True
+                self._status(stamp, pose.status, pose.reason, cfg, item, q=d.q, clear_marker=True)
+                self.log.warning(f"cycle {stamp}: {pose.status}: {pose.reason}", throttle_duration_sec=5.0)
+                return
+            self.engine.directions = frame.to_model(cfg.directions)
             t_c0 = time.perf_counter()
             try:
                 cyc = self.engine.compute(d.q)
@@ -248,10 +260,11 @@ class CycleWorker:
                 self._recover(cfg)
             with self._lock:  # before the answer: a client reacting to it sees this posture
                 if ok:
-                    self.latest = (stamp, cyc)
+                    self.latest = (stamp, cyc, frame)
             clamped = d.status == Status.INPUT_CLAMPED
+            out = express(cyc, frame)  # everything the answers carry, in the output frame
             cap = capacity_message(
-                cyc,
+                out,
                 stamp,
                 frame_id=cfg.frame_id,
                 directions=cfg.directions,
@@ -262,7 +275,7 @@ class CycleWorker:
             full = None
             if self.out.wfs.get_subscription_count():
                 full = wfs_message(
-                    cyc,
+                    out,
                     stamp,
                     frame_id=cfg.frame_id,
                     model=self.model_name,
@@ -280,7 +293,7 @@ class CycleWorker:
             status = Status.INPUT_CLAMPED if (ok and clamped) else res.status
             lat = time.monotonic() - item.recv_mono
             self.stats.on_answer(status, computed=True, latency_s=lat, compute_s=cyc.timings.get("total"))
-            self._secondary(cyc, stamp, cfg, ok)
+            self._secondary(out, stamp, cfg, ok)
             t_mk = time.perf_counter()
             if not ok:
                 self.log.warning(f"cycle {stamp}: {res.status} {res.detail}", throttle_duration_sec=5.0)
@@ -290,7 +303,7 @@ class CycleWorker:
             st("publish", t_p - t_m)
             st("marker", t_mk - t_p)
             st("overhead", (t_mk - t_in) - (t_c1 - t_c0))
-            self._to_sink(cyc, stamp, cfg, CycleInfo(status, d.reason, lat))
+            self._to_sink(cyc, stamp, cfg, CycleInfo(status, d.reason, lat), frame.to_model(cfg.jrf_direction))
         except Exception as exc:  # noqa: BLE001 - one answer even when something unexpected happens
             self.log.error(f"cycle {stamp}: {type(exc).__name__}: {exc}")
             if not answered:
@@ -313,9 +326,9 @@ class CycleWorker:
             if j is not None:
                 self.out.jrf.publish(j)
 
-    def _to_sink(self, cyc, stamp: int, cfg: RuntimeConfig, info: CycleInfo) -> None:
+    def _to_sink(self, cyc, stamp: int, cfg: RuntimeConfig, info: CycleInfo, jrf_direction) -> None:
         """After the answer: the optional unconstrained polytope (computed here, on the worker
-        thread), then the finished results to the rerun thread (which never waits on us)."""
+        thread), then the finished results (thorax frame) to the rerun thread (which never waits on us)."""
         if self.rerun is None:
             return
         free = None
@@ -333,6 +346,6 @@ class CycleWorker:
             cyc,
             unconstrained=free,
             scale_m_per_n=cfg.marker_scale,
-            jrf_direction=cfg.jrf_direction,
+            jrf_direction=jrf_direction,
             info=info,
         )

@@ -26,7 +26,7 @@ mapped angle outside the model range      ``out_of_range='clamp'``: clamped to t
 ========================================  =====================================================
 
 Joint map: by default every coordinate name maps to itself and ``<name>_r`` maps to it as well
-(MyoArm / MoBL-ARMS right-arm spelling).  Explicit entries ``"source=coordinate"`` are added
+(MyoArm / MoBL-ARMS right-arm spelling; ``<name>_l`` instead for a left arm, ``side='left'``).  Explicit entries ``"source=coordinate"`` are added
 on top of these defaults and override them for the same source name.
 
 Stamp policy (:class:`StampGate`, per message in arrival order; stamps in integer ns):
@@ -104,6 +104,7 @@ __all__ = [
     "NodeStats",
     "parse_joint_map",
     "default_joint_map",
+    "SIDE_SUFFIX",
     "stamp_to_ns",
     "Decision",
     "InputPipeline",
@@ -145,21 +146,27 @@ def stamp_to_ns(sec: Any, nanosec: Any) -> int:
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
-def default_joint_map(coordinates: Sequence[str] = COORDINATES) -> dict[str, str]:
-    """``{c: c, c + '_r': c}`` for every coordinate."""
+#: joint-name suffix of each arm side
+SIDE_SUFFIX = {"right": "_r", "left": "_l"}
+
+
+def default_joint_map(coordinates: Sequence[str] = COORDINATES, side: str = "right") -> dict[str, str]:
+    """``{c: c, c + suffix: c}`` for every coordinate; suffix ``_r`` (right) or ``_l`` (left)."""
+    if side not in SIDE_SUFFIX:
+        raise ValueError(f"side must be one of {list(SIDE_SUFFIX)}, got {side!r}")
     out: dict[str, str] = {}
     for c in coordinates:
         out[c] = c
-        out[c + "_r"] = c
+        out[c + SIDE_SUFFIX[side]] = c
     return out
 
 
 def parse_joint_map(
-    entries: Iterable[str] | Mapping[str, str] | None, coordinates: Sequence[str] = COORDINATES
+    entries: Iterable[str] | Mapping[str, str] | None, coordinates: Sequence[str] = COORDINATES, side: str = "right"
 ) -> dict[str, str]:
-    """Defaults plus explicit ``"source=coordinate"`` entries (or a mapping).  Raises
+    """Defaults of ``side`` plus explicit ``"source=coordinate"`` entries (or a mapping).  Raises
     ``ValueError`` with the reason for a malformed entry or an unknown coordinate."""
-    out = default_joint_map(coordinates)
+    out = default_joint_map(coordinates, side)
     if entries is None:
         return out
     if isinstance(entries, Mapping):

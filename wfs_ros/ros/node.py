@@ -17,7 +17,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -34,6 +34,7 @@ from . import params
 from .cycle import CycleWorker, Item, Outputs
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
+from .frames import PoseBuffer
 from .inputs import InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
 from .params import StartupError
 from .service import answer_max_force
@@ -58,8 +59,10 @@ class WFSNode(Node):
         params.declare(self)
         params.check_command_line(self, argv, node_name)
         v = params.values(self)
+        self.fqn = self.get_fully_qualified_name()
+        self.side = str(v["side"])
         try:
-            cfg = params.build_runtime_config(v)
+            cfg = params.build_runtime_config(v, self.fqn)
         except ValueError as exc:
             raise StartupError(f"bad parameters: {exc}") from exc
         t0 = time.perf_counter()
@@ -68,7 +71,9 @@ class WFSNode(Node):
         self.engine = CapacityEngine(self.model, cfg.options, directions=cfg.directions, warm=cfg.warm)
         try:
             self.mapper = JointMapper(
-                self.model.ranges, parse_joint_map(v["joint_map"] or []), out_of_range=cfg.out_of_range
+                self.model.ranges,
+                parse_joint_map(v["joint_map"] or [], side=self.side),
+                out_of_range=cfg.out_of_range,
             )
             gate = StampGate(future_tolerance_s=cfg.future_tolerance_s)
         except ValueError as exc:
@@ -87,6 +92,12 @@ class WFSNode(Node):
         self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10))
         self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], _reliable(10))
+        self.poses = self.sub_pose = None
+        if v["thorax_pose_topic"]:
+            self.poses = PoseBuffer(cfg.base_frame, self.resolve_topic_name(str(v["thorax_pose_topic"])))
+            # best effort: matches reliable and best-effort (motion capture) publishers alike
+            pose_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.sub_pose = self.create_subscription(PoseStamped, v["thorax_pose_topic"], self._on_pose, pose_qos)
         self.worker = CycleWorker(
             self.engine,
             InputPipeline(self.mapper, gate),
@@ -98,8 +109,12 @@ class WFSNode(Node):
             max_rate=float(v["max_rate"]),
             free_engine=free_engine,
             rerun=self.rerun,
+            poses=self.poses,
         )
-        self.diagnostics = Diagnostics(f"{node_name}: wrench feasible set", self.model_name, self.stats, self.rerun)
+        # named after the node's fully qualified name: two nodes never share a diagnostics entry
+        self.diagnostics = Diagnostics(
+            f"{self.fqn}: wrench feasible set ({self.side} arm)", self.model_name, self.stats, self.rerun
+        )
         self.sub = self.create_subscription(
             JointState, v["input_topic"], self._on_joint_state, _reliable(int(v["qos_depth"]))
         )
@@ -111,16 +126,19 @@ class WFSNode(Node):
         self.get_logger().info(
             f"model {self.model_name} ({len(getattr(self.model, 'muscles', ()))} muscles, loaded in "
             f"{time.perf_counter() - t0:.2f} s); constraints {o.constraints}, tol {o.tol} N, lp {o.lp}, "
-            f"warm {self.engine.warm}; input {self.sub.topic_name} -> {self.pub_capacity.topic_name}, "
-            f"{self.pub_wfs.topic_name}; rerun {rerun_mode}"
+            f"warm {self.engine.warm}; {self.side} arm; input {self.sub.topic_name} -> "
+            f"{self.pub_capacity.topic_name}, {self.pub_wfs.topic_name} in frame {cfg.frame_id}"
+            + (f" (thorax pose from {self.sub_pose.topic_name})" if self.sub_pose is not None else "")
+            + f"; rerun {rerun_mode}"
         )
 
     def _load_model(self, v: dict):
         from .. import models
+        from ..models.mirror import for_side
 
         hand = params.hand_spec(v)
         try:
-            return models.load_model(str(v["model"]), forces=str(v["forces"]), hand_point=hand)
+            return for_side(models.load_model(str(v["model"]), forces=str(v["forces"]), hand_point=hand), self.side)
         except Exception as exc:
             raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
 
@@ -155,9 +173,18 @@ class WFSNode(Node):
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"joint state callback: {type(exc).__name__}: {exc}")
 
+    def _on_pose(self, msg) -> None:
+        try:
+            reason = self.poses.add_msg(msg)
+            if reason:
+                self.stats.count("pose_invalid_received")
+                self.get_logger().warning(f"thorax pose: {reason}", throttle_duration_sec=5.0)
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"thorax pose callback: {type(exc).__name__}: {exc}")
+
     def _on_set_parameters(self, changed):
         try:
-            cfg = params.changed_config(params.values(self), changed)
+            cfg = params.changed_config(params.values(self), changed, self.fqn)
         except Exception as exc:  # noqa: BLE001 - any invalid value: refused with the reason
             return SetParametersResult(successful=False, reason=f"refused: {exc}")
         self.worker.set_config(cfg)

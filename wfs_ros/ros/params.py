@@ -12,15 +12,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import CONSTRAINT_MODES, COORDINATES, FORCE_MODELS, NAMED_DIRECTIONS, POLYGON_KINDS
+from ..core.frames import FrameError, RigidTransform
 from ..core.problem import WFSOptions
 from ..lp import BACKENDS
-from .inputs import FUTURE_TOLERANCE_S, OUT_OF_RANGE_POLICIES
+from .inputs import FUTURE_TOLERANCE_S, OUT_OF_RANGE_POLICIES, SIDE_SUFFIX
 
 OPTIONS = WFSOptions()  # defaults of the capacity parameters
 DIRECTIONS = ("front", "up", "left")  # default capacity directions
 MARKER_SCALE_M_PER_N = 0.001
 DIAGNOSTICS_PERIOD_S = 1.0
 QOS_DEPTH = 1000
+SIDES = tuple(SIDE_SUFFIX)
+IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # x y z qx qy qz qw
+POSE_TIMEOUT_S = 0.1
+#: the thorax frame's id when the parameter frame_id is '': ``<node namespace and name>/thorax``
+THORAX_FRAME_SUFFIX = "thorax"
+
+
+def default_frame_id(fully_qualified_name: str) -> str:
+    """``/left/wfs_node`` -> ``left/wfs_node/thorax`` (a tf2 frame id: no leading slash)."""
+    return f"{fully_qualified_name.strip('/')}/{THORAX_FRAME_SUFFIX}"
 
 
 class StartupError(RuntimeError):
@@ -51,6 +62,14 @@ PARAMETERS: tuple[Param, ...] = (
     Param("model", "myoarm", "arm model: 'myoarm' (embedded) or a path to an OpenSim .osim file", read_only=True),
     Param("forces", "constant", f"muscle force model: {_one_of(FORCE_MODELS)}", read_only=True, choices=FORCE_MODELS),
     Param("hand_body", "", "body carrying the hand point ('' = the model's default)", read_only=True),
+    Param(
+        "side",
+        "right",
+        "arm side: 'right' (the model as is) or 'left' (the right model mirrored through the thorax's "
+        "sagittal plane, y -> -y; joint names with '_l')",
+        read_only=True,
+        choices=SIDES,
+    ),
     Param(
         "hand_point",
         None,
@@ -88,7 +107,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param(
         "output_directions",
         [float(x) for d in DIRECTIONS for x in NAMED_DIRECTIONS[d]],
-        "capacity directions, model world frame, flat list with 3 numbers per direction (normalised)",
+        "capacity directions in the output frame (base_frame if set, else the thorax frame), flat list "
+        "with 3 numbers per direction (normalised)",
     ),
     # -- input
     Param(
@@ -99,7 +119,12 @@ PARAMETERS: tuple[Param, ...] = (
         read_only=True,
         unset="string_array",
     ),
-    Param("input_topic", "/human/joint_states", "sensor_msgs/JointState input topic", read_only=True),
+    Param(
+        "input_topic",
+        "joint_states",
+        "sensor_msgs/JointState input topic (relative names resolve in the node's namespace)",
+        read_only=True,
+    ),
     Param(
         "qos_depth",
         QOS_DEPTH,
@@ -138,7 +163,39 @@ PARAMETERS: tuple[Param, ...] = (
     Param("jrf_topic", "~/gh_jrf", "geometry_msgs/Vector3Stamped GH JRF output topic", read_only=True),
     Param("diagnostics_topic", "/diagnostics", "diagnostic_msgs/DiagnosticArray topic", read_only=True),
     Param("service_name", "~/max_force", "wfs_msgs/srv/MaxForce service name", read_only=True),
-    Param("frame_id", "wfs_model_world", "frame_id of every output (the model world frame)"),
+    Param(
+        "frame_id",
+        "",
+        "id of the thorax (model world) frame, the outputs' frame_id when base_frame is '' ('' = "
+        "'<node namespace/name>/thorax', e.g. 'left/wfs_node/thorax')",
+    ),
+    # -- robot frame
+    Param(
+        "base_frame",
+        "",
+        "the robot's frame: every output vector is expressed in it and carries it as frame_id ('' = "
+        "outputs stay in the thorax frame)",
+        read_only=True,
+    ),
+    Param(
+        "thorax_pose",
+        list(IDENTITY_POSE),
+        "the thorax frame's pose in base_frame when it is fixed: [x, y, z, qx, qy, qz, qw] (m, unit "
+        "quaternion); not used when thorax_pose_topic is set",
+    ),
+    Param(
+        "thorax_pose_topic",
+        "",
+        "geometry_msgs/PoseStamped topic of the thorax pose in base_frame (e.g. motion capture; '' = off): "
+        "each joint state uses the newest pose stamped at or before it",
+        read_only=True,
+    ),
+    Param(
+        "pose_timeout",
+        POSE_TIMEOUT_S,
+        "a streamed thorax pose older than this (s) before the joint state is stale: answered pose_stale",
+        (1e-3, 3600.0),
+    ),
     Param(
         "marker_scale",
         MARKER_SCALE_M_PER_N,
@@ -179,12 +236,16 @@ class RuntimeConfig:
     """The part of the configuration that may change at runtime (immutable snapshot)."""
 
     options: WFSOptions
-    directions: np.ndarray  # (n, 3) unit
+    directions: np.ndarray  # (n, 3) unit, output frame
     out_of_range: str
     future_tolerance_s: float
-    frame_id: str
+    frame_id: str  # of the outputs: base_frame, else the thorax frame's id
     marker_scale: float
     warm: bool
+    base_frame: str = ""
+    thorax_pose: RigidTransform | None = None  # fixed thorax pose in base_frame
+    pose_timeout_s: float = POSE_TIMEOUT_S
+    thorax_frame_id: str = ""
 
     @property
     def jrf_direction(self) -> np.ndarray:
@@ -198,8 +259,9 @@ def check_choices(v: dict) -> None:
             raise ValueError(f"{p.name} must be {_one_of(p.choices)}, got {v[p.name]!r}")
 
 
-def build_runtime_config(v: dict) -> RuntimeConfig:
-    """From parameter values (a dict name -> value); raises ValueError with the reason."""
+def build_runtime_config(v: dict, node_name: str = "/wfs_node") -> RuntimeConfig:
+    """From parameter values (a dict name -> value); ``node_name``: the node's fully qualified name
+    (for the default frame id).  Raises ValueError with the reason."""
     check_choices(v)
     opts = WFSOptions(
         constraints=v["constraints"],
@@ -220,21 +282,30 @@ def build_runtime_config(v: dict) -> RuntimeConfig:
     n = np.linalg.norm(d, axis=1)
     if not np.all(np.isfinite(d)) or np.any(n < 1e-12):
         raise ValueError("output_directions must be finite and non-zero")
-    fid = str(v["frame_id"]).strip()
-    if not fid:
-        raise ValueError("frame_id must not be empty")
+    thorax_id = str(v.get("frame_id") or "").strip() or default_frame_id(node_name)
+    base = str(v.get("base_frame") or "").strip()
+    if v.get("thorax_pose_topic") and not base:
+        raise ValueError("thorax_pose_topic needs base_frame (the frame its poses are in)")
+    try:
+        pose = RigidTransform.from_pose7(list(v.get("thorax_pose") or IDENTITY_POSE))
+    except FrameError as exc:
+        raise ValueError(f"thorax_pose: {exc}") from None
     return RuntimeConfig(
         options=opts,
         directions=d / n[:, None] if len(d) else d,
         out_of_range=v["out_of_range"],
         future_tolerance_s=float(v["future_stamp_tolerance"]),
-        frame_id=fid,
+        frame_id=base or thorax_id,
         marker_scale=float(v["marker_scale"]),
         warm=bool(v["warm_start"]),
+        base_frame=base,
+        thorax_pose=pose,
+        pose_timeout_s=float(v.get("pose_timeout", POSE_TIMEOUT_S)),
+        thorax_frame_id=thorax_id,
     )
 
 
-def changed_config(v: dict, changed) -> RuntimeConfig:
+def changed_config(v: dict, changed, node_name: str = "/wfs_node") -> RuntimeConfig:
     """The configuration after a runtime change (``changed``: rclpy Parameters) of the values
     ``v``; raises ValueError with the reason (a startup-only parameter, an invalid value, an LP
     backend that cannot be created)."""
@@ -245,7 +316,7 @@ def changed_config(v: dict, changed) -> RuntimeConfig:
         if BY_NAME[p.name].read_only:
             raise ValueError(f"'{p.name}' can only be set at startup (restart the node)")
         v[p.name] = p.value
-    cfg = build_runtime_config(v)
+    cfg = build_runtime_config(v, node_name)
     from ..lp import make_backend
 
     make_backend(cfg.options.lp)  # importable?

@@ -1,4 +1,7 @@
-"""``~/max_force`` (wfs_msgs/srv/MaxForce): the exact LP along one direction at the latest posture."""
+"""``~/max_force`` (wfs_msgs/srv/MaxForce): the exact LP along one direction at the latest posture.
+
+The request's direction and the answer's vectors are in the output frame of that posture's answer
+(``base_frame`` with its thorax pose, else the thorax frame); the LP runs in the thorax frame."""
 
 from __future__ import annotations
 
@@ -18,8 +21,8 @@ def _xyz(msg, v) -> None:
 
 
 def answer_max_force(request, response, latest, cfg):
-    """Fill ``response`` for ``request``; ``latest`` = ``(stamp_ns, Cycle)`` of the newest good
-    cycle (None before the first), ``cfg`` the node's RuntimeConfig.  Raises nothing it can
+    """Fill ``response`` for ``request``; ``latest`` = ``(stamp_ns, Cycle, OutputFrame)`` of the
+    newest good cycle (None before the first), ``cfg`` the node's RuntimeConfig.  Raises nothing it can
     catch: failures become a status."""
     response.success = False
     try:
@@ -27,7 +30,7 @@ def answer_max_force(request, response, latest, cfg):
             response.status = Status.INPUT_REJECTED.code
             response.message = "no joint state has been processed yet"
             return response
-        stamp, cyc = latest
+        stamp, cyc, frame = latest
         response.stamp = time_msg(stamp)
         response.coordinates = [float(x) for x in cyc.q]
         u = np.array([request.direction.x, request.direction.y, request.direction.z], float)
@@ -42,7 +45,7 @@ def answer_max_force(request, response, latest, cfg):
             return response
         opts = cfg.options.with_(constraints=mode)
         lp = build_lp(cyc.state, opts)
-        lam, t = ray_lp(lp, u, None, backend=make_backend(opts.lp))
+        lam, t = ray_lp(lp, frame.to_model(u), None, backend=make_backend(opts.lp))
         if t is None or not math.isfinite(lam):
             empty = Status.GH_INFEASIBLE if mode != "none" else Status.INFEASIBLE
             response.status = empty.code
@@ -57,10 +60,10 @@ def answer_max_force(request, response, latest, cfg):
         response.status = Status.OK.code
         response.message = f"constraints {mode}"
         response.force = float(lam)
-        _xyz(response.force_vector, lp.force(t))
+        _xyz(response.force_vector, frame.from_model(lp.force(t)))
         response.muscle_names = list(cyc.state.muscles)
         response.tensions = [float(x) for x in t]
-        _xyz(response.jrf_world, jw)
+        _xyz(response.jrf_world, frame.from_model(jw))
         _xyz(response.jrf_gf, jw @ lp.R_0_GF)
     except Exception as exc:  # noqa: BLE001
         response.success = False

@@ -40,7 +40,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
-DEFAULT_TOPIC = "/human/joint_states"
+DEFAULT_TOPIC = "joint_states"  # relative: resolved in the namespace of the node that uses it
 
 __all__ = [
     "JOINT_STATE_TYPE",

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wfs_ros.apps.playback.bag import BagError, SerializedRecord, read_serialized
+from wfs_ros.apps.playback.bag import DEFAULT_TOPIC, BagError, SerializedRecord, read_serialized
 
 __all__ = ["JointStatePlayer", "PlaybackStats", "build_schedule", "main", "parse_args"]
 
@@ -233,7 +233,11 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Publish a rosbag2 bag's sensor_msgs/JointState messages with their recorded timing.",
     )
     p.add_argument("bag", help="bag directory (or its .mcap file)")
-    p.add_argument("--topic", help="publish on this topic (default: the recorded topic)")
+    p.add_argument(
+        "--topic",
+        default=DEFAULT_TOPIC,
+        help=f"publish on this topic (default {DEFAULT_TOPIC}, in the player's namespace like the node's input)",
+    )
     p.add_argument("--bag-topic", help="JointState topic to read from the bag (default: its only one)")
     p.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor: 2 = twice as fast, 0 = no waiting")
     p.add_argument("--as-fast-as-possible", action="store_true", help="same as --rate 0")
@@ -284,7 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     skipped: list[int] = []
     try:
-        bag_topic, records = read_serialized(Path(args.bag), args.bag_topic, on_invalid=lambda i, e: skipped.append(i))
+        _bag_topic, records = read_serialized(Path(args.bag), args.bag_topic, on_invalid=lambda i, e: skipped.append(i))
     except BagError as exc:
         print(f"wfs_play: error: {exc}", file=sys.stderr, flush=True)
         return 2
@@ -308,7 +312,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     node = rclpy.create_node("wfs_player")
     rc = 0
     try:
-        topic = node.resolve_topic_name(args.topic or bag_topic)
+        topic = node.resolve_topic_name(args.topic)
         player = JointStatePlayer(node, topic, depth=args.depth, best_effort=args.best_effort)
         should_stop = lambda: stop["flag"]  # noqa: E731
         if args.wait_subscribers > 0:
