@@ -1,6 +1,7 @@
 """``wfs_play``: publish a bag's ``sensor_msgs/msg/JointState`` messages with their recorded timing.
 
-Message ``i`` is sent at ``T0 + (t_i - t_0) / rate`` where ``t`` is the recorded receive time
+Messages go to ``--topic`` (default ``joint_states``, resolved in the player's namespace like the
+node's input, whatever topic the bag recorded them on).  Message ``i`` is sent at ``T0 + (t_i - t_0) / rate`` where ``t`` is the recorded receive time
 (bag timestamp, default) or the header stamp (``--timing stamp``) and ``T0`` the monotonic
 time playback started: every send is scheduled against an absolute time, so delays never
 accumulate.  The wait is a coarse ``time.sleep`` followed by a short busy-wait (the last
