@@ -216,6 +216,7 @@ def _check_rotated(cap, full, ref, T: RigidTransform, directions_base):
 def test_fixed_thorax_pose(tmp_path, reference):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
+    from wfs_msgs.srv import MaxForce
 
     domain = DOMAINS[0]
     T = RigidTransform.from_pose7(POSE_Z90)
@@ -223,13 +224,25 @@ def test_fixed_thorax_pose(tmp_path, reference):
     proc = _start(domain, tmp_path, "fixed", "-p", "base_frame:=base_link", "-p", f"thorax_pose:={POSE_Z90}")
     cli = Client(domain)
     setp = cli.node.create_client(SetParameters, "/wfs_node/set_parameters")
+    maxf = cli.node.create_client(MaxForce, "/wfs_node/max_force")
     try:
         cli.wait_matched([proc])
-        wait_until(setp.service_is_ready, TIMEOUT, "parameter service", proc)
+        wait_until(lambda: setp.service_is_ready() and maxf.service_is_ready(), TIMEOUT, "services", proc)
         stamp = cli.node.get_clock().now().nanoseconds
         cli.send(stamp, Q)
         cap, full = cli.answer(stamp, proc)
-        _check_rotated(cap, full, _cold(reference, Q, dirs @ T.R), T, dirs)
+        ref = _cold(reference, Q, dirs @ T.R)
+        _check_rotated(cap, full, ref, T, dirs)
+        # the service: direction and vectors in base_link (base +y is the subject's front here)
+        req = MaxForce.Request()
+        req.direction.y = 1.0
+        fut = maxf.call_async(req)
+        wait_until(fut.done, TIMEOUT, "max_force", proc)
+        mf = fut.result()
+        assert mf.success, mf.message
+        assert ref.named["front"] <= mf.force + 1e-6 <= ref.named["front"] + TOL + 1e-6
+        fv = [mf.force_vector.x, mf.force_vector.y, mf.force_vector.z]
+        np.testing.assert_allclose(fv, [0.0, mf.force, 0.0], atol=1e-6 * max(1.0, mf.force))
         # a bad pose at runtime is refused with the reason; the pose in use stays
         bad = Parameter(name="thorax_pose", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY))
         bad.value.double_array_value = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]
