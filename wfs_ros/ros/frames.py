@@ -80,14 +80,16 @@ def express(cyc: Cycle, frame: OutputFrame) -> Cycle:
         backend=None,
         bases=None,
     )
+    names = list(st.skeleton)
+    points = T.apply(np.vstack([st.hand, st.gh_center, *(st.skeleton[k] for k in names)]))  # one product
     state = dataclasses.replace(
         st,
         J=T.rotate_matrix(st.J),
         C_JRF=T.rotate_matrix(st.C_JRF),
         R_0_GF=T.rotate_matrix(st.R_0_GF),
-        gh_center=T.apply(st.gh_center),
-        hand=T.apply(st.hand),
-        skeleton={k: T.apply(p) for k, p in st.skeleton.items()},
+        hand=points[0],
+        gh_center=points[1],
+        skeleton=dict(zip(names, points[2:], strict=True)),
         weight_distal=T.rotate(st.weight_distal),
     )
     return dataclasses.replace(cyc, result=result, state=state)
