@@ -39,8 +39,8 @@ from wfs_ros.conventions import COORDINATES
 
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
-# own domain id per test session (other test suites may run on this machine at the same time)
-(DOMAIN_ID,) = domain_ids(1, 150 + os.getpid() % 70, "WFS_TEST_PLAYBACK_DOMAIN_ID")
+# ids above ~101 put Fast DDS's ports (7400 + 250 * id + ...) in the kernel's ephemeral port range
+(DOMAIN_ID,) = domain_ids(1, 87, "WFS_TEST_PLAYBACK_DOMAIN_ID")
 TIMEOUT = 30.0
 
 MYOARM_RANGES = np.array(
