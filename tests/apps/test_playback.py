@@ -311,8 +311,9 @@ def test_bundled_recording(traj):
     # it is the trajectory, published and recorded unchanged (every message, in order)
     t, q, qd = traj
     assert len(recs) == len(t)
-    np.testing.assert_array_equal(np.array([r.positions for r in recs]), q)
-    np.testing.assert_array_equal(np.array([r.velocities for r in recs]), qd)
+    # recorded on another machine: numpy's SIMD paths may differ in the last bit of a sine
+    np.testing.assert_allclose(np.array([r.positions for r in recs]), q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array([r.velocities for r in recs]), qd, rtol=0, atol=1e-12)
 
 
 # --------------------------------------------------------------------------- multi-process DDS
