@@ -51,6 +51,7 @@ class CapacityEngine:
         self._q_prev: np.ndarray | None = None
         self._seeds: BasisSet | None = None
         self._V2: np.ndarray | None = None
+        self._reserve = 0.0  # s: the last cycle's time after its ICHM loop (assembly, capacities)
 
     def reset(self) -> None:
         """Forget the warm-start state (next cycle is cold)."""
@@ -75,11 +76,17 @@ class CapacityEngine:
         lp = build_lp(state, self.options, previous_V2=self._V2 if self.warm else None)
         self._V2 = lp.V2
         t2 = time.perf_counter()
-        res = self._solve(lp)
+        deadline = None
+        if self.options.time_budget > 0:  # the cycle's budget, less what the answer needs after the ICHM
+            deadline = t0 + self.options.time_budget - self._reserve
+        res = self._solve(lp, deadline)
         t3 = time.perf_counter()
         caps = res.capacities(self.directions) if len(self.directions) else np.zeros(0)
         named = res.named_capacity()
         t4 = time.perf_counter()
+        # from the end of the ICHM's refinement to the end of the cycle (result, GH, capacities)
+        after = t4 - t2 - sum(res.phases.values()) + res.phases.get("finish", 0.0)
+        self._reserve = min(max(after, 0.0), 0.5 * self.options.time_budget)
         cyc = Cycle(
             q=np.asarray(q, float),
             state=state,
@@ -97,8 +104,10 @@ class CapacityEngine:
         self.last = cyc
         return cyc
 
-    def _solve(self, lp: LPData) -> WFSResult:
-        res = solve_wfs(lp, self.options, self.backend, self._seeds if self.warm else None)
-        # a status change or failure: the next cycle starts cold
-        self._seeds = res.bases if (res.ok and res.status == OK and self.warm) else None
+    def _solve(self, lp: LPData, deadline: float | None = None) -> WFSResult:
+        res = solve_wfs(lp, self.options, self.backend, self._seeds if self.warm else None, deadline)
+        # a status change or failure: the next cycle starts cold; a cycle cut short by the time
+        # budget hands its polytope on, so the next cycle goes on refining it
+        go_on = res.ok and (res.status == OK or res.budget_cut)
+        self._seeds = res.bases if (go_on and self.warm) else None
         return res

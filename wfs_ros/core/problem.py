@@ -35,6 +35,9 @@ class WFSOptions:
     tol: float = cv.TOL  # N
     max_lps: int = 20000
     lp: str = "highs"
+    # s per cycle of CapacityEngine.compute (0: none): once spent, the ICHM answers with the
+    # inner polytope found so far (ITERATION_CAP, honest tol_reached) and refines it next cycle
+    time_budget: float = 0.0
 
     def __post_init__(self):
         if self.constraints not in CONSTRAINT_MODES:
@@ -51,6 +54,8 @@ class WFSOptions:
             raise ValueError("tol must be positive (N)")
         if self.max_lps < 10:
             raise ValueError("max_lps must be at least 10")
+        if not (self.time_budget >= 0.0 and np.isfinite(self.time_budget)):
+            raise ValueError("time_budget must be a finite number of seconds >= 0 (0: no budget)")
 
     def limits(self) -> list[LinearLimit]:
         """The GH limits (``inequalities(maps) -> (G, h)`` objects) of these options.  ``build_lp``

@@ -61,6 +61,7 @@ class WFSResult:
     lp_count: int = 0
     time_s: float = 0.0
     warm: bool = False
+    budget_cut: bool = False  # an iteration-cap result because the time budget ran out
     detail: str = ""
     options: WFSOptions | None = None
     lp: LPData | None = None  # the LP data used (for exact queries and certification)
@@ -140,4 +141,5 @@ class WFSResult:
             "lp_count": self.lp_count,
             "time_s": self.time_s,
             "warm": self.warm,
+            "budget_cut": self.budget_cut,
         }

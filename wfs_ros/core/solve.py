@@ -12,12 +12,19 @@ from .result import WFSResult
 
 
 def ichm_settings(options: WFSOptions) -> ICHMSettings:
-    return ICHMSettings(tol=options.tol, max_lps=options.max_lps)
+    return ICHMSettings(tol=options.tol, max_lps=options.max_lps, time_budget=options.time_budget)
 
 
-def solve_wfs(lp: LPData, options: WFSOptions, backend: LPBackend, seeds: BasisSet | None = None) -> WFSResult:
-    """The result of the ICHM on ``lp`` with the GH quantities of its vertices."""
-    res = ichm(lp, backend, ichm_settings(options), seeds)
+def solve_wfs(
+    lp: LPData,
+    options: WFSOptions,
+    backend: LPBackend,
+    seeds: BasisSet | None = None,
+    deadline: float | None = None,
+) -> WFSResult:
+    """The result of the ICHM on ``lp`` with the GH quantities of its vertices.  ``deadline``
+    (``time.perf_counter()``) replaces ``options.time_budget`` counted from the ICHM's start."""
+    res = ichm(lp, backend, ichm_settings(options), seeds, deadline)
     add_gh_quantities(res, lp, options.ratio_cc, options.ratio_ap)
     res.options, res.backend = options, backend
     return res

@@ -46,8 +46,20 @@ def _qhull_error(exc: QhullError) -> str:
 class _Run:
     """One ICHM run: its storage, its LP dispatch, the hull and the per-phase clock."""
 
-    def __init__(self, lp: LPData, backend: LPBackend, settings: ICHMSettings, seeds: BasisSet | None):
+    def __init__(
+        self,
+        lp: LPData,
+        backend: LPBackend,
+        settings: ICHMSettings,
+        seeds: BasisSet | None,
+        deadline: float | None = None,
+    ):
         self.t0 = time.perf_counter()
+        if deadline is None and settings.time_budget > 0:
+            deadline = self.t0 + settings.time_budget
+        self.deadline = deadline  # time.perf_counter() after which no further LP batch starts
+        self.budget_cut = False  # the run stopped at the deadline with faces left open
+        self.batches = 0  # face-LP batches solved
         self.lp, self.backend, self.settings = lp, backend, settings
         self.sf = standard_form(lp)
         use_bases = bool(getattr(backend, "provides_basis", False))
@@ -59,6 +71,7 @@ class _Run:
         self.points = PointStore(lp.m, getattr(backend, "accuracy", 1e-9), settings.bases_per_vertex)
         self.lps = LPDispatch(lp, self.sf, backend, self.bases, self.warm, settings.max_pivots)
         self._hull: Hull | None = None  # set by start()
+        self.face_start = np.zeros(0, np.int64)
         self.kept = False  # the previous triangulation was reused and never rebuilt
         self.n_certified = 0  # faces settled by basis bounds
         self.rebuilds = 0
@@ -75,6 +88,7 @@ class _Run:
     @hull.setter
     def hull(self, value: Hull) -> None:
         self._hull = value
+        self.face_start = np.full(len(value.F), -1, np.int64)  # per face: the basis bounding it best
 
     def lap(self, phase: str) -> None:
         now = time.perf_counter()
@@ -114,8 +128,9 @@ class _Run:
 
     # -- refinement -----------------------------------------------------------------------------
     def refine(self) -> Status:
-        """Settles faces until every face is final (OK) or the LP budget is spent (ITERATION_CAP).
-        After ``max_rebuilds`` stale hulls it stops with faces left open (the result is then an
+        """Settles faces until every face is final (OK) or the LP budget or the time budget is
+        spent (ITERATION_CAP; every open face then holds a rigorous support bound).  After
+        ``max_rebuilds`` stale hulls it stops with faces left open (the result is then an
         iteration-cap one)."""
         while True:
             hull = self.hull
@@ -128,9 +143,15 @@ class _Run:
                 todo, normals, offsets, start = self.certify_by_bounds(todo, normals, offsets)
                 if not len(todo):
                     return Status.OK
+            if self.deadline is not None:
+                if self.batches and time.perf_counter() >= self.deadline:
+                    self.budget_cut = True
+                    return Status.ITERATION_CAP
+                todo, normals, offsets, start = self.largest_gaps(todo, normals, offsets, start)
             step = self.face_lps(todo, normals, offsets, start)
             if step is None:
                 return Status.ITERATION_CAP
+            self.batches += 1
             new_ids, new_from, all_final = step
             if self.insert(new_ids, new_from):
                 continue
@@ -139,35 +160,54 @@ class _Run:
             self.rebuilds += 1  # a known point lies beyond a face: the hull missed it
             self.hull = self.qhull()
 
+    def largest_gaps(self, todo, normals, offsets, start):
+        """The ``budget_batch`` open faces whose support bound exceeds their offset most (all
+        faces without a bound come first)."""
+        k = self.settings.budget_batch
+        if len(todo) <= k:
+            return todo, normals, offsets, start
+        gap = np.nan_to_num(self.hull.sup[todo] - offsets, nan=np.inf)
+        pick = np.argsort(-gap, kind="stable")[:k]
+        return todo[pick], normals[pick], offsets[pick], (None if start is None else start[pick])
+
     def certify_by_bounds(
         self, todo: np.ndarray, normals: np.ndarray, offsets: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Marks final the faces whose basis bounds are within tol of their offsets; returns the
-        other faces, their normals and offsets, and the basis that bounded each best."""
+        other faces, their normals and offsets, and the basis that bounded each best.  A face
+        bounded earlier in this run (its ``sup`` is set) keeps that bound and basis."""
         assert self.bases is not None
         hull, points, tol = self.hull, self.points, self.settings.tol
-        S = hull.F[: hull.nf]
-        inc_ptr, inc_faces = incidence(S, hull.alive, hull.nf, points.n)
-        bound, best = face_bounds(
-            self.sf,
-            self.bases.tables,
-            S,
-            todo,
-            normals,
-            offsets + tol,
-            points.vertex_bases[: points.n],
-            inc_ptr,
-            inc_faces,
-            self.settings.ring_bounds,
-            self.warm,
-        )
+        if len(self.face_start) < len(hull.F):
+            self.face_start = np.concatenate(
+                [self.face_start, np.full(len(hull.F) - len(self.face_start), -1, np.int64)]
+            )
+        fresh = np.isnan(hull.sup[todo])
+        new = todo[fresh]
+        if len(new):
+            S = hull.F[: hull.nf]
+            inc_ptr, inc_faces = incidence(S, hull.alive, hull.nf, points.n)
+            bound, best = face_bounds(
+                self.sf,
+                self.bases.tables,
+                S,
+                new,
+                normals[fresh],
+                offsets[fresh] + tol,
+                points.vertex_bases[: points.n],
+                inc_ptr,
+                inc_faces,
+                self.settings.ring_bounds,
+                self.warm,
+            )
+            settled = bound - offsets[fresh] <= tol
+            hull.final[new[settled]] = True
+            hull.sup[new] = bound  # rigorous for every face; final where within tol
+            self.face_start[new] = best
+            self.n_certified += int(settled.sum())
         self.lap("bounds")
-        settled = bound - offsets <= tol
-        hull.final[todo[settled]] = True
-        hull.sup[todo[settled]] = bound[settled]
-        self.n_certified += int(settled.sum())
-        keep = ~settled
-        return todo[keep], normals[keep], offsets[keep], best[keep]
+        keep = ~hull.final[todo]
+        return todo[keep], normals[keep], offsets[keep], self.face_start[todo[keep]]
 
     def face_lps(
         self, todo: np.ndarray, normals: np.ndarray, offsets: np.ndarray, start: np.ndarray | None
@@ -206,7 +246,7 @@ class _Run:
         s = support[inv]
         fin = s - offsets <= self.settings.tol
         self.hull.final[todo[fin]] = True
-        self.hull.sup[todo[fin]] = s[fin]
+        self.hull.sup[todo] = np.fmin(self.hull.sup[todo], s)  # both are rigorous upper bounds
         return new_ids, new_from, bool(fin.all())
 
     def insert(self, new_ids: np.ndarray, new_from: np.ndarray) -> bool:
@@ -251,6 +291,11 @@ class _Run:
                 f"{lps.lp_count - lps.backend_lps} by compiled pivots: {lps.pivot_count})"
                 + ("; previous triangulation kept" if self.kept else "")
             )
+        if self.budget_cut:
+            res.budget_cut = True
+            res.detail = (res.detail + "; " if res.detail else "") + (
+                f"time budget reached: tolerance {res.tol_reached:.3g} N of {self.settings.tol:.3g} N"
+            )
         return res
 
     def stopped(self, stop: _Stop) -> WFSResult:
@@ -261,14 +306,19 @@ class _Run:
 
 
 def ichm(
-    lp: LPData, backend: LPBackend, settings: ICHMSettings = DEFAULT_SETTINGS, seeds: BasisSet | None = None
+    lp: LPData,
+    backend: LPBackend,
+    settings: ICHMSettings = DEFAULT_SETTINGS,
+    seeds: BasisSet | None = None,
+    deadline: float | None = None,
 ) -> WFSResult:
     """The polytope of hand forces of ``lp`` by the ICHM, cold or warm-started from ``seeds``
-    (:attr:`WFSResult.bases` of an earlier result).
+    (:attr:`WFSResult.bases` of an earlier result).  ``deadline`` (a ``time.perf_counter()``
+    value) replaces ``settings.time_budget``: no LP batch but the first starts after it.
 
     Every point is a primal-feasible tension vector's force, and a face is final only on a
     rigorous upper bound of its support (a basis bound or an LP value)."""
-    run = _Run(lp, backend, settings, seeds)
+    run = _Run(lp, backend, settings, seeds, deadline)
     try:
         try:
             run.start()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from ... import conventions as cv
 
 #: the phases of :attr:`~wfs_ros.core.result.WFSResult.phases`
@@ -21,12 +23,22 @@ class ICHMSettings:
     max_lost: float = 0.1  # warm start keeps the previous triangulation unless more vertices are lost
     max_pivots: int = 500  # per compiled LP; beyond it the LP goes to the backend
     max_rebuilds: int = 3  # qhull rebuilds when a known point lies beyond a face
+    # s: wall-clock budget of one run, counted from its start (0: none).  Once spent, the run
+    # stops with the inner polytope found so far (an iteration-cap result whose tol_reached is
+    # the largest rigorous gap bound); LPs then go in batches of budget_batch faces, largest
+    # bound gap first, and the first batch always runs, so warm cycles keep refining
+    time_budget: float = 0.0
+    budget_batch: int = 24
 
     def __post_init__(self):
         if not self.tol > 0:
             raise ValueError("tol must be positive (N)")
         if self.max_lps < 1 or self.max_pivots < 1:
             raise ValueError("max_lps and max_pivots must be at least 1")
+        if not (self.time_budget >= 0.0 and np.isfinite(self.time_budget)):
+            raise ValueError("time_budget must be a finite number of seconds >= 0 (0: no budget)")
+        if self.budget_batch < 1:
+            raise ValueError("budget_batch must be at least 1")
         if not 1 <= self.seed_bases_per_vertex <= self.bases_per_vertex:
             raise ValueError("need 1 <= seed_bases_per_vertex <= bases_per_vertex")
 
