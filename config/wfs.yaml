@@ -32,6 +32,7 @@
     f_max: 1500.0              # N, maximum GH compression (disloc+comp)
     tol: 1.0                   # N, ICHM tolerance
     max_lps: 20000             # LP budget per cycle
+    time_budget: 0.008         # s of compute per cycle (0 = none): then the polytope found so far, STATUS_ITERATION_CAP
     lp: highs                  # highs | osqp | scipy
     gravity: false             # include segment weights (the paper neglects them)
     warm_start: true           # seed each cycle with the previous one

@@ -62,6 +62,8 @@ def _start_node(domain: int, tmp: Path, *extra: str) -> subprocess.Popen:
         str(CONFIG),
         "-p",
         f"tol:={TOL}",
+        "-p",
+        "time_budget:=0.0",  # answers are compared with the core without a budget
         *extra,
     ]
     log = open(tmp / f"node_{domain}.log", "w")

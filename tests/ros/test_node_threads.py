@@ -93,6 +93,7 @@ def test_model_calls_stay_on_the_worker_thread(tmp_path, monkeypatch):
         context=ctx,
         parameter_overrides=[
             Parameter("tol", value=5.0),
+            Parameter("time_budget", value=0.0),
             Parameter("rerun", value=f"file:{rrd}"),
             Parameter("rerun_unconstrained", value=True),
         ],

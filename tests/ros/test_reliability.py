@@ -130,7 +130,9 @@ class InProc:
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = WFSNode(context=self.ctx, parameter_overrides=[Parameter("tol", value=2.0)])
+        self.node = WFSNode(
+            context=self.ctx, parameter_overrides=[Parameter("tol", value=2.0), Parameter("time_budget", value=0.0)]
+        )
         out = self.node.worker.out
         out.wfs = _Captured(out.wfs, subscribed=True)  # the full answers are built for a subscriber only
         out.capacity = _Captured(out.capacity)
@@ -686,7 +688,7 @@ class Checker(SpinningNode):
 def _start(domain, tmp, *extra):
     log = open(tmp / f"node_{domain}.log", "w")
     return subprocess.Popen(
-        _node_cmd("-p", "tol:=2.0", "-p", "diagnostics_period:=0.25", *extra),
+        _node_cmd("-p", "tol:=2.0", "-p", "diagnostics_period:=0.25", "-p", "time_budget:=0.0", *extra),
         env=_env(domain, tmp),
         cwd=str(REPO),
         stdout=log,

@@ -91,7 +91,7 @@ def test_second_pass_warns_once_and_restamp_is_answered(tmp_path):
 
     log_path = tmp_path / "node.log"
     cmd = [sys.executable, "-m", "wfs_ros.ros.node", "--ros-args", "--params-file", str(CONFIG)]
-    cmd += ["-p", "tol:=5.0", "-p", "diagnostics_period:=0.3"]
+    cmd += ["-p", "tol:=5.0", "-p", "diagnostics_period:=0.3", "-p", "time_budget:=0.0"]
     with open(log_path, "w") as log:
         node = subprocess.Popen(cmd, env=_env(), stdout=log, stderr=subprocess.STDOUT, cwd=str(REPO))
     w = Watcher()

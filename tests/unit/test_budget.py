@@ -126,3 +126,15 @@ def test_budget_settings_are_validated():
             WFSOptions(time_budget=bad)
     with pytest.raises(ValueError):
         ICHMSettings(budget_batch=0)
+
+
+def test_the_node_parameter_sets_the_budget():
+    from wfs_ros.ros.params import PARAMETERS, build_runtime_config
+
+    v = {p.name: p.default for p in PARAMETERS}
+    assert build_runtime_config(v).options.time_budget == 0.008  # 8 of the 10 ms of a 100 Hz cycle
+    v["time_budget"] = 0.0
+    assert build_runtime_config(v).options.time_budget == 0.0
+    v["time_budget"] = -1.0
+    with pytest.raises(ValueError):
+        build_runtime_config(v)

@@ -17,6 +17,8 @@ from ..lp import BACKENDS
 from .inputs import FUTURE_TOLERANCE_S, OUT_OF_RANGE_POLICIES
 
 OPTIONS = WFSOptions()  # defaults of the capacity parameters
+# s: at 100 Hz a cycle has 10 ms; 8 ms of compute leaves ~2 ms to build and publish the answer
+TIME_BUDGET = 0.008
 DIRECTIONS = ("front", "up", "left")  # default capacity directions
 MARKER_SCALE_M_PER_N = 0.001
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -78,6 +80,13 @@ PARAMETERS: tuple[Param, ...] = (
     Param("f_max", OPTIONS.f_max, "maximum GH compression (N), with constraints=disloc+comp", (1.0, 1e5)),
     Param("tol", OPTIONS.tol, "ICHM convergence tolerance (N)", (1e-3, 1e3)),
     Param("max_lps", OPTIONS.max_lps, "LP budget per cycle (ICHM iteration cap)", (10, 10_000_000)),
+    Param(
+        "time_budget",
+        TIME_BUDGET,
+        "compute time per cycle (s; 0 = none): once spent, the answer is the inner polytope found so far "
+        "(STATUS_ITERATION_CAP with its tolerance_reached) and the next cycles refine it",
+        (0.0, 10.0),
+    ),
     Param("lp", OPTIONS.lp, f"LP backend: {_one_of(BACKENDS)}", choices=BACKENDS),
     Param("gravity", OPTIONS.gravity, "include the arm segments' weight (the paper neglects it)"),
     Param(
@@ -212,6 +221,7 @@ def build_runtime_config(v: dict) -> RuntimeConfig:
         tol=float(v["tol"]),
         max_lps=int(v["max_lps"]),
         lp=v["lp"],
+        time_budget=float(v["time_budget"]),
     )
     d = np.asarray(list(v["output_directions"] or []), dtype=float)
     if d.size % 3:
