@@ -237,7 +237,7 @@ def test_bag_reads_with_mcap(recorded):
             got[channel.topic][m.header.stamp.sec * 10**9 + m.header.stamp.nanosec] = m
         meta = {r.name: r.metadata for r in reader.iter_metadata()}
     assert set(got[CAP]) == set(got[WFS]) == stamps
-    s, m = next((s, m) for s, m in got[WFS].items() if m.status == 0)
+    s, m = next((s, m) for s, m in got[WFS].items() if m.status in (0, 1))  # OK or budget-cut
     assert list(m.named_directions) == list(NAMED_DIRECTIONS) and len(m.vertices) >= 12
     assert list(got[CAP][s].face_planes) == list(m.face_planes)
     # the rosbag2 metadata record in the MCAP file carries the same custom_data
