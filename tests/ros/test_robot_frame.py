@@ -59,7 +59,8 @@ def _env(domain: int) -> dict:
 
 def _start(domain: int, tmp: Path, tag: str, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "wfs_ros.ros.node", "--ros-args", "--params-file", str(CONFIG)]
-    cmd += ["-p", f"tol:={TOL}", "-p", "diagnostics_period:=0.2", *extra]
+    # no time budget: answers are compared with the core without one
+    cmd += ["-p", f"tol:={TOL}", "-p", "diagnostics_period:=0.2", "-p", "time_budget:=0.0", *extra]
     log = open(tmp / f"node_{tag}.log", "w")
     return subprocess.Popen(cmd, env=_env(domain), stdout=log, stderr=subprocess.STDOUT, cwd=str(REPO))
 
