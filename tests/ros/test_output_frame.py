@@ -120,3 +120,19 @@ def test_express_rotates_vectors_transforms_points_keeps_offsets():
     np.testing.assert_allclose(o.capacities(D), cyc.capacities, rtol=1e-9)
     assert out.named == cyc.named  # the subject's directions
     assert express(cyc, OutputFrame("thorax")) is cyc
+
+
+def test_left_arm_joint_names():
+    from wfs_ros.conventions import COORDINATES
+    from wfs_ros.ros.inputs import JointMapper, default_joint_map, parse_joint_map
+
+    left = default_joint_map(side="left")
+    assert left["elv_angle_l"] == "elv_angle" and left["elv_angle"] == "elv_angle" and "elv_angle_r" not in left
+    assert parse_joint_map(["l_elbow=elbow_flexion"], side="left")["l_elbow"] == "elbow_flexion"
+    with pytest.raises(ValueError, match="side must be one of"):
+        default_joint_map(side="both")
+    mapper = JointMapper(np.tile([-3.0, 3.0], (7, 1)), parse_joint_map([], side="left"))
+    ok = mapper.map([c + "_l" for c in COORDINATES], [0.1] * 7)
+    assert ok.ok and np.allclose(ok.q, 0.1)
+    wrong = mapper.map([c + "_r" for c in COORDINATES], [0.1] * 7)  # a right arm's names on a left node
+    assert not wrong.ok and "missing coordinate" in wrong.reason
