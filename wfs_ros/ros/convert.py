@@ -8,6 +8,9 @@
 * :func:`polytope_marker` / :func:`delete_marker` - ``visualization_msgs/Marker`` TRIANGLE_LIST;
 * :func:`jrf_vertex_index` / :func:`jrf_vector` - the GH JRF at the strongest vertex.
 
+Every builder writes the cycle's vectors as they are: the node hands them a cycle already
+expressed in its output frame (:func:`wfs_ros.ros.frames.express`).
+
 Only statuses ``ok``, ``iteration_cap`` (and ``clamped``, which is one of those computed at a
 clamped posture) carry geometry.  Every other answer has empty vertex/face/JRF arrays and NaN
 capacities, so nothing downstream can mistake it for a polytope.
@@ -245,7 +248,7 @@ def polytope_marker(
     marker_id: int = 0,
     rgba=(0.1, 0.55, 0.95, 0.45),
 ) -> Marker:
-    """TRIANGLE_LIST of the polytope, vertices at ``hand + scale * F`` (m), model world frame."""
+    """TRIANGLE_LIST of the polytope, vertices at ``hand + scale * F`` (m), in the frame of ``cycle``."""
     res = cycle.result
     mk = Marker()
     mk.header.stamp = time_msg(stamp_ns)
@@ -281,7 +284,7 @@ def jrf_vertex_index(result, direction) -> int:
 
 
 def jrf_vector(cycle, stamp_ns: int, direction, *, frame_id: str) -> Vector3Stamped | None:
-    """GH JRF F_H/S (N, model world frame) of the vertex maximising ``direction``; None if none."""
+    """GH JRF F_H/S (N, in the frame of ``cycle``) of the vertex maximising ``direction``; None if none."""
     i = jrf_vertex_index(cycle.result, direction)
     if i < 0 or len(cycle.result.jrf_world) <= i:
         return None
