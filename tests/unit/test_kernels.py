@@ -51,3 +51,23 @@ def test_standard_form_arrays_are_contiguous_float64(arm):
         assert sf.z_lo.shape == sf.z_hi.shape == (m + r,) and sf.rhs.shape == (r,)
         assert np.all(sf.z_lo[m : m + sf.n_eq] == sf.z_hi[m : m + sf.n_eq])
         assert np.all(np.isneginf(sf.z_lo[m + sf.n_eq :]))
+
+
+def test_basis_factorisation_is_the_inverse_of_the_basis_matrix():
+    """The block factorisation (only the tight rows' tension block is inverted) gives the
+    inverse of the full basis matrix [A, -I][:, basic], for any number of basic tensions; a
+    singular block is reported."""
+    rng = np.random.default_rng(7)
+    r, m = 9, 20
+    rows = rng.normal(size=(r, m))
+    work, inv = np.empty((r, r)), np.empty((r, r))
+    full = np.hstack([rows, -np.eye(r)])
+    for s in (0, 1, 4, r):
+        for _ in range(5):
+            tens = rng.choice(m, s, replace=False)
+            acts = m + rng.choice(r, r - s, replace=False)
+            basic = rng.permutation(np.concatenate([tens, acts])).astype(np.int64)
+            assert simplex._factor(rows, basic, inv, work)
+            np.testing.assert_allclose(inv @ full[:, basic], np.eye(r), atol=1e-9)
+    basic = np.concatenate([[0, 0], m + np.arange(2, r)]).astype(np.int64)  # a repeated column
+    assert not simplex._factor(rows, basic, inv, work)

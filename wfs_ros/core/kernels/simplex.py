@@ -86,13 +86,61 @@ def invert(matrix, out):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _factor(rows, basic, inverse, work):  # pragma: no cover - compiled
-    """Inverse of the basis matrix (columns of [A, -I] at ``basic``) into ``inverse``."""
+    """Inverse of the basis matrix (columns of [A, -I] at ``basic``) into ``inverse``.
+
+    With ``s`` basic tensions, ``s`` rows have a non-basic activity (tight rows ``T``) and the
+    other rows' activities are basic, so only the ``s x s`` block ``M = A[T, tensions]`` is
+    inverted: a basic tension's row of the inverse is ``M^-1`` on the tight rows (zero
+    elsewhere); the basic activity of row ``l`` has ``A[l, tensions] M^-1`` on the tight rows
+    and -1 on its own.  ``work`` (r, r) is scratch."""
     r, m = rows.shape
+    is_act = np.zeros(r, np.bool_)
+    cols = np.empty(r, np.int64)  # position -> basic tension, by order of position
+    pos_t = np.empty(r, np.int64)
+    s = 0
     for i in range(r):
         b = basic[i]
+        if b < m:
+            cols[s] = b
+            pos_t[s] = i
+            s += 1
+        else:
+            is_act[b - m] = True
+    tight = np.empty(r, np.int64)
+    nt = 0
+    for k in range(r):
+        if not is_act[k]:
+            tight[nt] = k
+            nt += 1
+    if nt != s:
+        return False
+    M = work[:s, :s]
+    Minv = np.empty((s, s))
+    for a in range(s):
+        for b in range(s):
+            M[a, b] = rows[tight[a], cols[b]]
+    if not invert(M, Minv):
+        return False
+    for i in range(r):
         for k in range(r):
-            work[k, i] = rows[k, b] if b < m else (-1.0 if k == b - m else 0.0)
-    return invert(work, inverse)
+            inverse[i, k] = 0.0
+    # M x = rhs_T: x_a = sum_b Minv[a, b] rhs[tight[b]]
+    for a in range(s):
+        i = pos_t[a]
+        for b in range(s):
+            inverse[i, tight[b]] = Minv[a, b]
+    for i in range(r):
+        bb = basic[i]
+        if bb < m:
+            continue
+        row = bb - m
+        inverse[i, row] = -1.0
+        for b in range(s):
+            acc = 0.0
+            for a in range(s):
+                acc += rows[row, cols[a]] * Minv[a, b]
+            inverse[i, tight[b]] = acc
+    return True
 
 
 @njit(cache=True, nogil=True)
