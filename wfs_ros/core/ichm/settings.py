@@ -19,7 +19,7 @@ class ICHMSettings:
     ring_bounds: bool = True  # faces their vertices' bases cannot settle also try their neighbours' bases
     bases_per_vertex: int = 4
     seed_bases_per_vertex: int = 1  # of which from the previous cycle's seeds
-    seed_gap: float = 1.0  # a seed is kept if within this fraction of tol of the support along its direction
+    seed_gap: float = 10.0  # a seed is kept if within this multiple of tol of the support along its direction
     max_lost: float = 0.1  # warm start keeps the previous triangulation unless more vertices are lost
     max_pivots: int = 500  # per compiled LP; beyond it the LP goes to the backend
     max_rebuilds: int = 3  # qhull rebuilds when a known point lies beyond a face
