@@ -23,6 +23,8 @@ from .seed import seed_hull
 from .settings import DEFAULT_SETTINGS, PHASES, ICHMSettings
 from .store import BasisStore, PointStore
 
+LP_SECONDS = 50e-6  # s per face LP with its bookkeeping, until a run has measured its own
+
 
 def initial_directions() -> np.ndarray:
     """The 6 axis and 8 diagonal directions (14 unit vectors)."""
@@ -60,6 +62,8 @@ class _Run:
         self.deadline = deadline  # time.perf_counter() after which no further LP batch starts
         self.budget_cut = False  # the run stopped at the deadline with faces left open
         self.batches = 0  # face-LP batches solved
+        self.lp_time = 0.0  # s spent in them
+        self.lps_before = 0  # LPs solved before them (start, seeds)
         self.lp, self.backend, self.settings = lp, backend, settings
         self.sf = standard_form(lp)
         use_bases = bool(getattr(backend, "provides_basis", False))
@@ -144,16 +148,21 @@ class _Run:
                 if not len(todo):
                     return Status.OK
             if self.deadline is not None:
-                if self.batches and time.perf_counter() >= self.deadline:
+                if not self.batches:
+                    self.lps_before = self.lps.lp_count
+                elif time.perf_counter() >= self.deadline:
                     self.budget_cut = True
                     return Status.ITERATION_CAP
                 todo, normals, offsets, start = self.largest_gaps(todo, normals, offsets, start)
+            t_lp = time.perf_counter()
             step = self.face_lps(todo, normals, offsets, start)
             if step is None:
                 return Status.ITERATION_CAP
             self.batches += 1
             new_ids, new_from, all_final = step
-            if self.insert(new_ids, new_from):
+            changed = self.insert(new_ids, new_from)
+            self.lp_time += time.perf_counter() - t_lp
+            if changed:
                 continue
             if all_final or self.rebuilds >= self.settings.max_rebuilds:
                 return Status.OK
@@ -161,9 +170,15 @@ class _Run:
             self.hull = self.qhull()
 
     def largest_gaps(self, todo, normals, offsets, start):
-        """The ``budget_batch`` open faces whose support bound exceeds their offset most (all
-        faces without a bound come first)."""
-        k = self.settings.budget_batch
+        """The open faces whose LPs fit in the time left (at this run's cost per LP so far; at
+        least ``budget_batch`` in the first batch), those whose bound exceeds their offset most
+        first (faces without a bound first of all)."""
+        per_lp = LP_SECONDS
+        if self.batches and self.lps.lp_count > self.lps_before:
+            per_lp = self.lp_time / (self.lps.lp_count - self.lps_before)
+        assert self.deadline is not None
+        k = int((self.deadline - time.perf_counter()) / max(per_lp, 1e-7)) + 1
+        k = max(k, 1 if self.batches else self.settings.budget_batch)
         if len(todo) <= k:
             return todo, normals, offsets, start
         gap = np.nan_to_num(self.hull.sup[todo] - offsets, nan=np.inf)

@@ -25,8 +25,9 @@ class ICHMSettings:
     max_rebuilds: int = 3  # qhull rebuilds when a known point lies beyond a face
     # s: wall-clock budget of one run, counted from its start (0: none).  Once spent, the run
     # stops with the inner polytope found so far (an iteration-cap result whose tol_reached is
-    # the largest rigorous gap bound); LPs then go in batches of budget_batch faces, largest
-    # bound gap first, and the first batch always runs, so warm cycles keep refining
+    # the largest rigorous gap bound); LPs then go in batches that fit in the time left, largest
+    # bound gap first, and a first batch of at least budget_batch LPs always runs, so warm
+    # cycles keep refining
     time_budget: float = 0.0
     budget_batch: int = 24
 
