@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Real-time benchmark of the per-cycle WFS update.  Prints a table, writes JSON.
 
-Replays the bundled recording (and the same motion at 4x speed) as fast as possible on one
-core through the warm-started engine, and measures side by side in the same run: the cold
-ICHM, pycapacity's ICHM on identical matrices, and the OSQP backend.
+Replays the bundled recording (and the same motion at 4x speed) and part of the real-motion
+recording (``--real-samples``, in blocks spread over it) as fast as possible on one core through
+the warm-started engine, each without and with the per-cycle time budget (``--budget``), and
+measures side by side in the same run: the cold ICHM, pycapacity's ICHM on identical matrices,
+and the OSQP backend.
 
-    .venv/bin/python scripts/bench_realtime.py [--model myoarm|PATH.osim|both] [--json out/bench.json]
+    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_realtime.py [--model myoarm|PATH.osim|both] [--json out/bench.json]
 """
 
 from __future__ import annotations
@@ -32,7 +34,15 @@ from wfs_ros.core.engine import CapacityEngine  # noqa: E402
 from wfs_ros.core.ichm import PHASES  # noqa: E402
 from wfs_ros.models import load_model  # noqa: E402
 
-TARGETS = {"warm_p50_ms": 2.0, "warm_p99_ms": 10.0, "cold_ms": 30.0, "matrices_ms": 1.0, "speedup_vs_pycapacity": 100.0}
+TARGETS = {
+    "warm_p50_ms": 1.0,  # bundled recording
+    "warm_p99_ms": 5.0,
+    "real_p50_ms": 3.0,  # real motion
+    "real_p99_ms": 8.0,
+    "cold_ms": 15.0,
+    "matrices_ms": 1.0,
+    "speedup_vs_pycapacity": 300.0,
+}
 
 
 def pct(a, p):
@@ -56,6 +66,8 @@ def replay(model, Q, opts):
                 "previous triangulation kept" in c.result.detail,
                 dict(c.result.phases),
                 c.timings["capacities"],
+                c.result.budget_cut,
+                c.result.tol_reached,
             )
         )
     return rows
@@ -84,6 +96,11 @@ def summarize(rows):
         "ichm_p50_ms_kept": pct(a[np.array([r[7] for r in rows])][:, 2], 50) * ms,
         "ichm_p50_ms_rebuilt": pct(a[warm & ~np.array([r[7] for r in rows])][:, 2], 50) * ms,
         "capacities_p50_ms": pct([r[9] for r in rows], 50) * ms,
+        "budget_cut_share": float(np.mean([r[10] for r in rows if r[5]])) if warm.any() else 0.0,
+        "cold_cut": int(sum(r[10] for r in rows if not r[5])),
+        "tol_reached_when_cut_p50": pct([r[11] for r in rows if r[10]], 50),
+        "tol_reached_when_cut_p99": pct([r[11] for r in rows if r[10]], 99),
+        "tol_reached_when_cut_max": max([r[11] for r in rows if r[10]], default=float("nan")),
         "profile_p50_ms": {
             kind: {ph: pct([r[8].get(ph, 0.0) for r in rows if r[5] and r[7] == keep], 50) * ms for ph in PHASES}
             for kind, keep in (("kept", True), ("rebuilt", False))
@@ -130,6 +147,8 @@ def main(argv=None):
     ap.add_argument("--cold-samples", type=int, default=10)
     ap.add_argument("--pycapacity-samples", type=int, default=5, help="0 skips pycapacity")
     ap.add_argument("--osqp-samples", type=int, default=2, help="0 skips the OSQP backend")
+    ap.add_argument("--budget", type=float, default=0.008, help="s, the time budget of the budgeted replays")
+    ap.add_argument("--real-samples", type=int, default=1500, help="real-motion samples (0 skips that recording)")
     ap.add_argument("--json", default="out/bench_realtime.json")
     args = ap.parse_args(argv)
     try:
@@ -151,7 +170,20 @@ def main(argv=None):
     elif args.model != "myoarm":
         specs = [args.model]
     opts = WFSOptions(constraints=args.constraints, tol=args.tol)
-    report = {"constraints": args.constraints, "tol_N": args.tol, "targets": TARGETS, "models": {}}
+    budgeted = opts.with_(time_budget=args.budget)
+    real = read_joint_states(bundled_recording().parent / "real_motion")
+    Qr = np.array([r.positions for r in real])
+    if args.real_samples and args.real_samples < len(Qr):
+        starts = np.linspace(0, len(Qr) - 250, max(1, args.real_samples // 250)).astype(int)
+        Qr = Qr[np.unique(np.concatenate([np.arange(a, a + 250) for a in starts]))]
+    report = {
+        "constraints": args.constraints,
+        "tol_N": args.tol,
+        "time_budget_s": args.budget,
+        "targets": TARGETS,
+        "machine": {"cpus": os.cpu_count(), "shared": True, "loadavg_1min_at_start": os.getloadavg()[0]},
+        "models": {},
+    }
     for spec in specs:
         model = load_model(spec)
         name = getattr(model, "name", spec)
@@ -161,6 +193,10 @@ def main(argv=None):
             if "osim" in spec:
                 Qs = Qs[:100]  # the OpenSim backend's matrices take ~0.1 s each
             entry[f"speed_{speed}x"] = summarize(replay(model, Qs, opts))
+            entry[f"speed_{speed}x_budget"] = summarize(replay(model, Qs, budgeted))
+        if args.real_samples and "osim" not in spec:
+            entry["real_motion"] = summarize(replay(model, Qr, opts))
+            entry["real_motion_budget"] = summarize(replay(model, Qr, budgeted))
         cold = cold_times(model, Q, opts, args.cold_samples)
         entry["cold_p50_ms"] = float(np.median(cold[:, 0]) * 1e3)
         entry["cold_max_ms"] = float(cold[:, 0].max() * 1e3)
@@ -184,16 +220,25 @@ def main(argv=None):
     hdr = f"{'model':10s} {'speed':>5s} {'warm p50':>9s} {'p99':>8s} {'max':>8s} {'ichm p50':>9s} {'matr p50':>9s} {'LPs p50':>8s} {'cycles':>7s}"
     print(hdr)
     for name, e in report["models"].items():
-        for sp in ("speed_1x", "speed_4x"):
+        for sp in ("speed_1x", "speed_1x_budget", "speed_4x", "speed_4x_budget", "real_motion", "real_motion_budget"):
+            if sp not in e:
+                continue
             s = e[sp]
+            label = sp.replace("speed_", "").replace("real_motion", "real").replace("_budget", "+B")
             print(
-                f"{name:10s} {sp[6:]:>5s} {s['total_p50_ms']:8.2f}ms {s['total_p99_ms']:6.2f}ms {s['total_max_ms']:6.2f}ms "
+                f"{name:10s} {label:>5s} {s['total_p50_ms']:8.2f}ms {s['total_p99_ms']:6.2f}ms {s['total_max_ms']:6.2f}ms "
                 f"{s['ichm_p50_ms']:7.2f}ms {s['matrices_p50_ms']:7.3f}ms {s['lp_p50']:8.0f} {s['cycles']:7d}"
             )
             print(
                 f"{'':10s} {'':5s} warm cycles keeping the previous triangulation {100 * s['kept_triangulation_share']:.0f} %: "
                 f"ICHM p50 {s['ichm_p50_ms_kept']:.2f} ms; rebuilt hull: {s['ichm_p50_ms_rebuilt']:.2f} ms"
             )
+            if sp.endswith("_budget"):
+                print(
+                    f"{'':10s} {'':5s} cut by the {1e3 * args.budget:g} ms budget: {100 * s['budget_cut_share']:.1f} % of warm "
+                    f"cycles ({s['cold_cut']} cold), tolerance reached then p50 {s['tol_reached_when_cut_p50']:.2f} / "
+                    f"p99 {s['tol_reached_when_cut_p99']:.2f} / max {s['tol_reached_when_cut_max']:.2f} N"
+                )
     for name, e in report["models"].items():
         s = e["speed_1x"]
         print(
@@ -218,16 +263,30 @@ def main(argv=None):
             )
         s = e["speed_1x"]
         checks = [
-            ("warm p50 <= 2 ms", s["total_p50_ms"], TARGETS["warm_p50_ms"]),
-            ("warm p99 <= 10 ms", s["total_p99_ms"], TARGETS["warm_p99_ms"]),
-            ("cold <= 30 ms", e["cold_p50_ms"], TARGETS["cold_ms"]),
+            ("warm p50 <= 1 ms", s["total_p50_ms"], TARGETS["warm_p50_ms"]),
+            ("warm p99 <= 5 ms", s["total_p99_ms"], TARGETS["warm_p99_ms"]),
+            ("cold <= 15 ms", e["cold_p50_ms"], TARGETS["cold_ms"]),
             ("matrices <= 1 ms", s["matrices_p50_ms"], TARGETS["matrices_ms"]),
         ]
+        if "speed_1x_budget" in e:
+            b = e["speed_1x_budget"]
+            checks += [("warm+B p50 <= 1 ms", b["total_p50_ms"], 1.0), ("warm+B p99 <= 5 ms", b["total_p99_ms"], 5.0)]
+        for key, lab in (("real_motion", "real"), ("real_motion_budget", "real+B")):
+            if key in e:
+                checks += [
+                    (f"{lab} p50 <= 3 ms", e[key]["total_p50_ms"], TARGETS["real_p50_ms"]),
+                    (f"{lab} p99 <= 8 ms", e[key]["total_p99_ms"], TARGETS["real_p99_ms"]),
+                ]
         for label, val, target in checks:
             print(f"  target {label:18s}: {val:8.2f} ({'met' if val <= target else f'missed by {val / target:.1f}x'})")
         if "speedup_warm_vs_pycapacity" in e:
             sp = e["speedup_warm_vs_pycapacity"]
-            print(f"  target >= 100x pycapacity: {sp:.0f}x ({'met' if sp >= 100 else 'missed'})")
+            verdict = (
+                "met"
+                if sp >= TARGETS["speedup_vs_pycapacity"]
+                else f"missed by {TARGETS['speedup_vs_pycapacity'] / sp:.1f}x"
+            )
+            print(f"  target >= 300x pycapacity: {sp:.0f}x ({verdict})")
     print(f"peak RSS {report['peak_rss_MB']:.0f} MB")
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
