@@ -51,6 +51,11 @@
     # duplicate stamp not answered twice; while a cycle runs only the newest input is kept
     # (the others are answered "superseded"): no backlog.
     future_stamp_tolerance: 1.0        # s; stamps further ahead of the node clock are processed, reported
+    # the measured hand force: geometry_msgs/WrenchStamped of the force the hand applies, frame_id = frame_id
+    # below; each answer then carries applied_force, utilization, force_margin and the GH load and
+    # activation of the minimum-effort muscle tensions for the wrench nearest in time to its joint state
+    hand_wrench_topic: ""              # [startup] '' = off
+    hand_wrench_tolerance: 0.02        # s, largest |wrench stamp - joint state stamp| matched
 
     # ---- outputs --------------------------------------------------------------------------
     frame_id: wfs_model_world          # frame of every output (thorax-fixed model world frame)

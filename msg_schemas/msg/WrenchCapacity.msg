@@ -48,3 +48,19 @@ geometry_msgs/Vector3 gh_jrf
 # The inner polytope as half-spaces {F : n . F <= offset}: 4 numbers per face
 # (n_x, n_y, n_z unit outward, offset N).
 float64[] face_planes
+
+# ---- the measured hand force (parameter hand_wrench_topic; all NaN when it is '' or no force) ----
+# The geometry_msgs/WrenchStamped nearest in time to the joint state's stamp (within
+# hand_wrench_tolerance s): the force the hand applies, as the polytope's forces.  A number is
+# given only when it is right; otherwise NaN, and force_status_text says why (no matching wrench,
+# NaN/inf force, stamp from the future, unknown frame_id, a force no muscle tensions produce, ...).
+float64[3] applied_force          # N, the force used, in the frame of header.frame_id
+float64 utilization               # |F| / capacity along F's direction (1 = on the polytope's boundary)
+float64 force_margin              # N, min over faces of (offset - n . F): negative = outside the polytope
+# From the minimum-effort muscle tensions producing F under the node's constraint mode
+# (min sum (t_i / t_max_i)^2); NaN when no tensions produce F:
+float64[3] gh_jrf_at_force        # N, GH joint reaction F_H/S in the glenoid-fossa frame (F_n, F_y, F_z)
+float64 gh_ellipse_measure_at_force  # 1 = on the non-dislocation ellipse, < 1 inside it
+float64 gh_compression_at_force   # N, compression magnitude -F_n (positive: the head presses into the fossa)
+float64 max_activation            # largest t_i / t_max_i
+string force_status_text          # '' when the analysis is off; else "ok" or the reason for NaN fields

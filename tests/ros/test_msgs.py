@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -138,6 +139,14 @@ def make_capacity(WrenchCapacity):
     m.capacities = [210.0, 101.25]
     m.gh_jrf.x, m.gh_jrf.y, m.gh_jrf.z = (-310.0, 21.0, -13.0)
     m.face_planes = _planes(normals, offsets)
+    m.applied_force = [12.0, -3.0, 4.5]
+    m.utilization = 0.057
+    m.force_margin = 140.25
+    m.gh_jrf_at_force = [-95.0, 11.0, -7.5]
+    m.gh_ellipse_measure_at_force = 0.61
+    m.gh_compression_at_force = 95.0
+    m.max_activation = 0.083
+    m.force_status_text = "ok"
     return m
 
 
@@ -312,6 +321,14 @@ EXPECTED_CAPACITY_FIELDS = {
     "capacities": "sequence<double>",
     "gh_jrf": "geometry_msgs/Vector3",
     "face_planes": "sequence<double>",
+    "applied_force": "double[3]",
+    "utilization": "double",
+    "force_margin": "double",
+    "gh_jrf_at_force": "double[3]",
+    "gh_ellipse_measure_at_force": "double",
+    "gh_compression_at_force": "double",
+    "max_activation": "double",
+    "force_status_text": "string",
 }
 EXPECTED_STATUS = {
     "STATUS_OK": 0,
@@ -371,7 +388,7 @@ def test_test_data_covers_every_field(msgs):
     same = [f for f in EXPECTED_WFS_FIELDS if getattr(m, f) == getattr(default, f)]
     assert not same, f"test data leaves fields at their defaults: {same}"
     c, default = make_capacity(WrenchCapacity), WrenchCapacity()
-    same = [f for f in EXPECTED_CAPACITY_FIELDS if getattr(c, f) == getattr(default, f)]
+    same = [f for f in EXPECTED_CAPACITY_FIELDS if np.array_equal(getattr(c, f), getattr(default, f))]
     assert not same, f"test data leaves capacity fields at their defaults: {same}"
     assert len(m.triangles) == 3 * (len(m.face_planes) // 4) and len(m.face_planes) % 4 == 0
     assert len(m.vertices) == len(m.jrf_gf) == 3 * len(m.shear_compression_ratio)
@@ -400,7 +417,7 @@ def test_capacity_serialized_size(msgs):
         return len(serialize_message(m))
 
     base = size(0)
-    assert base < 400, base
+    assert base < 500, base
     for n in (1, 100, 500, 1000):
         assert size(n) - base == 32 * n
     assert size(500) < 17_000  # a typical real-motion polytope (~500 faces): ~16 KB

@@ -2,7 +2,8 @@
 
 * :func:`status_code` - a core / input status string -> ``STATUS_*`` value;
 * :func:`capacity_message` / :func:`status_only_capacity` - ``WrenchCapacity``, the compact
-  answer on ``~/capacity`` (every input stamp);
+  answer on ``~/capacity`` (every input stamp); :func:`set_force_fields` - its measured-force
+  fields from a :class:`~wfs_ros.core.force_analysis.ForceAnalysis`;
 * :func:`wfs_message` / :func:`status_only_message` - ``WrenchFeasibleSet``, the full polytope
   on ``~/wfs`` (built only when someone subscribes);
 * :func:`polytope_marker` / :func:`delete_marker` - ``visualization_msgs/Marker`` TRIANGLE_LIST;
@@ -105,8 +106,32 @@ def _answer_status(res, clamped: bool, note: str) -> tuple[int, str]:
 
 
 # -- WrenchCapacity --------------------------------------------------------------------------------
-def status_only_capacity(stamp_ns: int, status: str, text: str, *, frame_id: str, directions) -> WrenchCapacity:
-    """A compact answer that carries no capacity: NaN capacities and gh_jrf, no face planes."""
+def set_force_fields(m: WrenchCapacity, analysis=None, text: str = "") -> WrenchCapacity:
+    """The measured-force fields of ``m``: from ``analysis`` (a ForceAnalysis; its tension
+    quantities only when it is ok), else NaN with ``text`` as the reason ('' = analysis off)."""
+    m.applied_force = _NAN3
+    m.gh_jrf_at_force = _NAN3
+    m.utilization = m.force_margin = math.nan
+    m.gh_ellipse_measure_at_force = m.gh_compression_at_force = m.max_activation = math.nan
+    if analysis is None:
+        m.force_status_text = str(text)
+        return m
+    a = analysis
+    m.applied_force = tuple(float(v) for v in a.applied_force)
+    m.utilization, m.force_margin = float(a.utilization), float(a.force_margin)
+    if a.ok:
+        m.gh_jrf_at_force = tuple(float(v) for v in a.gh_jrf_gf)
+        m.gh_ellipse_measure_at_force = float(a.gh_ellipse_measure)
+        m.gh_compression_at_force = float(a.gh_compression)
+        m.max_activation = float(a.max_activation)
+    m.force_status_text = "; ".join(x for x in (a.status, a.text) if x)
+    return m
+
+
+def status_only_capacity(
+    stamp_ns: int, status: str, text: str, *, frame_id: str, directions, force_text: str = ""
+) -> WrenchCapacity:
+    """A compact answer that carries no capacity: NaN capacities, gh_jrf and force fields, no face planes."""
     m = WrenchCapacity()
     m.header.stamp = time_msg(stamp_ns)
     m.header.frame_id = frame_id
@@ -121,16 +146,28 @@ def status_only_capacity(stamp_ns: int, status: str, text: str, *, frame_id: str
     m.named_capacities = f64(np.full(len(_NAMED), math.nan))
     m.directions = f64(d)
     m.capacities = f64(np.full(len(d), math.nan))
+    set_force_fields(m, None, force_text)
     return m
 
 
 def capacity_message(
-    cycle, stamp_ns: int, *, frame_id: str, directions, jrf_direction, clamped: bool = False, note: str = ""
+    cycle,
+    stamp_ns: int,
+    *,
+    frame_id: str,
+    directions,
+    jrf_direction,
+    clamped: bool = False,
+    note: str = "",
+    force=None,
+    force_text: str = "",
 ) -> WrenchCapacity:
-    """The compact answer for a computed cycle (a failed result: its status, no capacity)."""
+    """The compact answer for a computed cycle (a failed result: its status, no capacity);
+    ``force`` / ``force_text``: see :func:`set_force_fields`."""
     res = cycle.result
     code, text = _answer_status(res, clamped, note)
     m = status_only_capacity(stamp_ns, res.status, text, frame_id=frame_id, directions=directions)
+    set_force_fields(m, force, force_text)
     m.status = code
     m.compute_time = float(cycle.timings.get("total", res.time_s))
     m.warm_start = bool(res.warm)

@@ -7,6 +7,10 @@ computed by the capacity engine and answered.  A failed cycle drops the warm-sta
 replaces the LP backend.  Every model and engine call happens on this thread: with
 ``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
 answer is published, and only the finished result goes to the rerun sink.
+
+With a hand wrench buffer (parameter ``hand_wrench_topic``), each computed answer also carries
+the analysis of the wrench nearest in time to its joint state (:mod:`.wrench`,
+:mod:`wfs_ros.core.force_analysis`), on this thread, before the answer is published.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
+from ..core.force_analysis import ForceAnalyzer
 from ..sinks.rerun_sink import CycleInfo
 from .convert import (
     capacity_message,
@@ -32,6 +37,7 @@ from .convert import (
 )
 from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
 from .params import RuntimeConfig
+from .wrench import WrenchBuffer
 
 
 @dataclass
@@ -77,8 +83,11 @@ class CycleWorker:
         max_rate: float = 0.0,
         free_engine=None,
         rerun=None,
+        wrenches: WrenchBuffer | None = None,
     ):
         self.engine, self.free_engine, self.rerun = engine, free_engine, rerun
+        self.wrenches = wrenches  # None: the hand force analysis is off
+        self.analyzer = ForceAnalyzer() if wrenches is not None else None
         self.inputs, self.stats, self.out, self.log = inputs, stats, outputs, logger
         self.model_name = model_name
         self.slot = LatestSlot()
@@ -161,9 +170,19 @@ class CycleWorker:
         self.inputs.mapper.out_of_range = cfg.out_of_range
         self.inputs.gate.future_tol_ns = int(round(cfg.future_tolerance_s * 1e9))
 
+    def _no_force_text(self) -> str:
+        return "" if self.wrenches is None else "not analysed: the answer has no capacity"
+
     def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False) -> None:
         self.out.capacity.publish(
-            status_only_capacity(stamp_ns, status, text, frame_id=cfg.frame_id, directions=cfg.directions)
+            status_only_capacity(
+                stamp_ns,
+                status,
+                text,
+                frame_id=cfg.frame_id,
+                directions=cfg.directions,
+                force_text=self._no_force_text(),
+            )
         )
         if self.out.wfs.get_subscription_count():
             m = status_only_message(
@@ -250,6 +269,7 @@ class CycleWorker:
                 if ok:
                     self.latest = (stamp, cyc)
             clamped = d.status == Status.INPUT_CLAMPED
+            force, force_text = self._force(stamp, cfg, res) if ok else (None, self._no_force_text())
             cap = capacity_message(
                 cyc,
                 stamp,
@@ -258,6 +278,8 @@ class CycleWorker:
                 jrf_direction=cfg.jrf_direction,
                 clamped=clamped,
                 note=d.reason,
+                force=force,
+                force_text=force_text,
             )
             full = None
             if self.out.wfs.get_subscription_count():
@@ -299,6 +321,28 @@ class CycleWorker:
                     self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
                 except Exception:  # noqa: BLE001
                     pass
+
+    def _force(self, stamp: int, cfg: RuntimeConfig, res):
+        """``(ForceAnalysis or None, reason)`` of the hand wrench matched to this cycle's joint state."""
+        if self.wrenches is None or self.analyzer is None:
+            return None, ""
+        t0 = time.perf_counter()
+        try:
+            match = self.wrenches.match(
+                stamp, cfg.wrench_tolerance_s, {cfg.frame_id: np.eye(3)}, cfg.future_tolerance_s
+            )
+            if not match.ok:
+                self.stats.count("force_not_matched")
+                return None, match.reason
+            fa = self.analyzer.analyse(res, match.force)
+            self.stats.count(f"force_{fa.status}")
+            return fa, ""
+        except Exception as exc:  # noqa: BLE001 - NaN force fields with the reason, never a lost answer
+            self.analyzer.reset()
+            self.stats.count("force_error")
+            return None, f"force analysis failed: {type(exc).__name__}: {exc}"
+        finally:
+            self.stats.on_stage("force", time.perf_counter() - t0)
 
     def _secondary(self, cyc, stamp: int, cfg: RuntimeConfig, ok: bool) -> None:
         """Marker and GH JRF: only built when someone listens."""

@@ -17,7 +17,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -37,6 +37,7 @@ from .diagnostics import Diagnostics
 from .inputs import InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
 from .params import StartupError
 from .service import answer_max_force
+from .wrench import WrenchBuffer
 
 #: CPython's GIL switch interval while the node runs (see :func:`main`)
 SWITCH_INTERVAL_S = 0.0005
@@ -87,6 +88,8 @@ class WFSNode(Node):
         self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10))
         self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], _reliable(10))
+        wrench_topic = str(v["hand_wrench_topic"]).strip()
+        self.wrenches = WrenchBuffer(wrench_topic) if wrench_topic else None
         self.worker = CycleWorker(
             self.engine,
             InputPipeline(self.mapper, gate),
@@ -98,11 +101,17 @@ class WFSNode(Node):
             max_rate=float(v["max_rate"]),
             free_engine=free_engine,
             rerun=self.rerun,
+            wrenches=self.wrenches,
         )
         self.diagnostics = Diagnostics(f"{node_name}: wrench feasible set", self.model_name, self.stats, self.rerun)
         self.sub = self.create_subscription(
             JointState, v["input_topic"], self._on_joint_state, _reliable(int(v["qos_depth"]))
         )
+        self.sub_wrench = None
+        if self.wrenches is not None:
+            # best effort matches reliable and best-effort F/T publishers alike
+            wq = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.sub_wrench = self.create_subscription(WrenchStamped, wrench_topic, self._on_wrench, wq)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -113,6 +122,7 @@ class WFSNode(Node):
             f"{time.perf_counter() - t0:.2f} s); constraints {o.constraints}, tol {o.tol} N, lp {o.lp}, "
             f"warm {self.engine.warm}; input {self.sub.topic_name} -> {self.pub_capacity.topic_name}, "
             f"{self.pub_wfs.topic_name}; rerun {rerun_mode}"
+            + (f"; hand wrench {self.sub_wrench.topic_name}" if self.sub_wrench is not None else "")
         )
 
     def _load_model(self, v: dict):
@@ -154,6 +164,18 @@ class WFSNode(Node):
             self.worker.put(Item(msg, time.monotonic(), self.get_clock().now().nanoseconds))
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"joint state callback: {type(exc).__name__}: {exc}")
+
+    def _on_wrench(self, msg) -> None:
+        try:
+            st, f = msg.header.stamp, msg.wrench.force
+            self.wrenches.put(
+                st.sec * 1_000_000_000 + st.nanosec,
+                msg.header.frame_id,
+                (f.x, f.y, f.z),
+                self.get_clock().now().nanoseconds,
+            )
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"hand wrench callback: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
 
     def _on_set_parameters(self, changed):
         try:

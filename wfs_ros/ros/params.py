@@ -15,6 +15,7 @@ from ..conventions import CONSTRAINT_MODES, COORDINATES, FORCE_MODELS, NAMED_DIR
 from ..core.problem import WFSOptions
 from ..lp import BACKENDS
 from .inputs import FUTURE_TOLERANCE_S, OUT_OF_RANGE_POLICIES
+from .wrench import WRENCH_TOLERANCE_S
 
 OPTIONS = WFSOptions()  # defaults of the capacity parameters
 DIRECTIONS = ("front", "up", "left")  # default capacity directions
@@ -121,6 +122,20 @@ PARAMETERS: tuple[Param, ...] = (
         "stamps further ahead of the node clock (s) are processed but reported",
         (0.0, 3600.0),
     ),
+    Param(
+        "hand_wrench_topic",
+        "",
+        "geometry_msgs/WrenchStamped of the force the hand applies (frame_id: the model frame 'frame_id'); "
+        "'' = off.  Each answer then analyses the wrench nearest in time to its joint state: applied_force, "
+        "utilization, force_margin, the GH load and activation of the minimum-effort tensions",
+        read_only=True,
+    ),
+    Param(
+        "hand_wrench_tolerance",
+        WRENCH_TOLERANCE_S,
+        "largest time (s) between a joint state's stamp and the hand wrench matched to it",
+        (0.0, 10.0),
+    ),
     # -- outputs
     Param(
         "capacity_topic",
@@ -185,6 +200,7 @@ class RuntimeConfig:
     frame_id: str
     marker_scale: float
     warm: bool
+    wrench_tolerance_s: float = WRENCH_TOLERANCE_S
 
     @property
     def jrf_direction(self) -> np.ndarray:
@@ -231,6 +247,7 @@ def build_runtime_config(v: dict) -> RuntimeConfig:
         frame_id=fid,
         marker_scale=float(v["marker_scale"]),
         warm=bool(v["warm_start"]),
+        wrench_tolerance_s=float(v["hand_wrench_tolerance"]),
     )
 
 
