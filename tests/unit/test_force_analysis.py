@@ -71,7 +71,7 @@ def test_tensions_are_the_minimum_effort_ones(cycles):
     lp = res.lp
     F = 0.5 * res.capacity(NAMED_DIRECTIONS["up"]) * np.asarray(NAMED_DIRECTIONS["up"], float)
     fa = ForceAnalyzer().analyse(res, F)
-    assert fa.ok and fa.solver == "osqp", fa.text
+    assert fa.ok and fa.solver == "osqp", fa.text  # a fresh analyser: no previous active set
     s = lp.ub
     A = np.vstack([lp.A_eq, lp.A_F, lp.G]) * s
     rhs = np.concatenate([lp.b_eq, F - lp.b_F])
@@ -167,20 +167,40 @@ def test_zero_force(cycles):
 
 
 def test_warm_start_follows_a_motion(arm):
-    """Along a slow motion the warm-started OSQP gives the same tensions as a cold one, in fewer iterations."""
+    """Along a slow motion the warm start (the previous active set, verified, else OSQP from its
+    last iterate) gives the tensions a cold OSQP and HiGHS give, mostly without ADMM iterations."""
     eng = CapacityEngine(arm, WFSOptions(constraints="disloc+comp", tol=0.5))
-    warm, iters_warm, iters_cold = ForceAnalyzer(), [], []
+    warm, methods, iters_warm, iters_cold = ForceAnalyzer(), [], [], []
     F = np.array([5.0, -3.0, 8.0])
-    for k in range(8):
-        res = eng.compute(np.full(7, 0.01 * k)).result
+    for k in range(12):
+        res = eng.compute(np.full(7, 0.005 * k)).result
         a = warm.analyse(res, F)
         cold = ForceAnalyzer()
         b = cold.analyse(res, F)
         assert a.ok and b.ok, (a.text, b.text)
-        assert np.allclose(a.tensions, b.tensions, atol=1e-3 * np.max(res.lp.ub))
+        assert b.solver == "osqp"
+        assert np.allclose(a.tensions, b.tensions, atol=1e-4 * np.max(res.lp.ub))
+        methods.append(a.solver)
         iters_warm.append(warm.osqp.last_iterations)
         iters_cold.append(cold.osqp.last_iterations)
+    assert methods[0] == "osqp" and methods.count("active set") >= 6, methods
     assert sum(iters_warm[1:]) < sum(iters_cold[1:])
+
+
+def test_a_wrong_active_set_is_never_accepted(cycles):
+    """The previous active set is used only when the KKT conditions hold: a changed force that
+    moves the optimum to other active constraints goes to OSQP and still gives the optimum."""
+    res = cycles["disloc+comp"][2].result
+    an = ForceAnalyzer()
+    rng = np.random.default_rng(5)
+    for _ in range(15):
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        F = rng.uniform(0.05, 0.95) * res.capacity(u) * u
+        a = an.analyse(res, F)
+        ref = ForceAnalyzer().analyse(res, F)  # cold: OSQP
+        assert a.ok and ref.ok, (a.text, ref.text)
+        assert np.allclose(a.tensions, ref.tensions, atol=1e-4 * np.max(res.lp.ub)), a.solver
 
 
 def test_osqp_least_norm_detects_infeasibility():

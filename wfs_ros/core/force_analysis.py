@@ -11,8 +11,10 @@ and the cycle's result (its polytope and LP data):
 * the minimum-effort muscle tensions producing ``F`` under the LP's constraints (the node's
   constraint mode): ``min sum_i (t_i / t_max,i)^2`` s.t. ``F(t) = F`` (i.e. ``J^T F = -L^T t``,
   with the gravity bias when it is on), ``t_min <= t <= t_max`` and the GH rows ``G t <= h``;
-  solved in activations ``a = t / t_max`` on OSQP, warm-started between calls, with HiGHS' QP
-  as the fallback when OSQP fails or its solution misses a constraint.  From them: the GH joint
+  solved in activations ``a = t / t_max``, warm-started between calls (the previous cycle's
+  active set when its KKT conditions hold, else OSQP from its previous iterate:
+  :class:`~wfs_ros.lp.qp.OsqpLeastNorm`), with HiGHS' QP as the fallback when OSQP fails or its
+  solution misses a constraint.  From them: the GH joint
   reaction force in the glenoid-fossa frame, its ellipse measure (1 = on the non-dislocation
   ellipse of the options' ratios), the compression magnitude ``-F_n`` (N) and the largest
   activation.
@@ -62,7 +64,7 @@ class ForceAnalysis:
     gh_ellipse_measure: float = math.nan
     gh_compression: float = math.nan  # N, -F_n (positive when the head presses into the fossa)
     max_activation: float = math.nan
-    solver: str = ""  # which QP solver gave the tensions
+    solver: str = ""  # what gave the tensions: "active set" (the previous one, verified), "osqp", "highs"
     residual: float = math.nan  # N, |F(t) - F|
     time_s: float = 0.0
 
@@ -75,6 +77,20 @@ def not_analysed(status: str, text: str, force=None) -> ForceAnalysis:
     """An analysis without numbers (``force``, if finite, is still reported as applied)."""
     f = _nan3() if force is None else np.asarray(force, dtype=float).reshape(3)
     return ForceAnalysis(status, text, applied_force=f if np.all(np.isfinite(f)) else _nan3())
+
+
+def utilization(nF: np.ndarray, offsets: np.ndarray) -> float:
+    """``|F| / c(F/|F|)`` from ``n_i . F`` and the offsets: the ray from zero along ``F`` leaves
+    the polytope at ``min_{n_i . F > 0} offset_i / (n_i . F)`` times ``F`` (as
+    :func:`~.geometry.rays_through_halfspaces`); NaN when zero force is outside the polytope."""
+    if len(offsets) == 0 or float(np.min(offsets)) < -1e-6 * max(1.0, float(np.max(np.abs(offsets)))):
+        return math.nan
+    pos = nF > 0.0
+    if not np.any(pos):
+        return 0.0
+    d = np.maximum(offsets[pos], 0.0)
+    with np.errstate(divide="ignore"):
+        return float(np.max(nF[pos] / d))
 
 
 class ForceAnalyzer:
@@ -106,12 +122,7 @@ class ForceAnalyzer:
         N, d = np.asarray(result.normals, float), np.asarray(result.offsets, float)
         nF = N @ F
         out.force_margin = float(np.min(d - nF))
-        size = float(np.linalg.norm(F))
-        if size > 0.0:
-            cap = float(result.capacity(F / size))
-            out.utilization = size / cap if cap > 0.0 else math.inf
-        else:
-            out.utilization = 0.0
+        out.utilization = utilization(nF, d)
         sup = np.asarray(result.support, float)
         if sup.shape == d.shape:
             beyond = np.where(np.isfinite(sup), nF - sup, -np.inf)
@@ -137,7 +148,7 @@ class ForceAnalyzer:
         notes = []
         sol = self.osqp.solve(A, lo, hi, lb, ub)
         t, why = self._accept(sol, lp, F, s)
-        solver = "osqp"
+        solver = sol.method or "osqp"
         if t is None:
             notes.append(f"osqp: {why}")
             sol = self.highs.solve(A, lo, hi, lb, ub)
@@ -172,7 +183,7 @@ class ForceAnalyzer:
             out.gh_ellipse_measure = float(ellipse_measure(jrf)[0])
         act = t / s
         out.max_activation = float(np.max(act)) if len(act) else math.nan
-        if solver != "osqp":
+        if solver == "highs":
             out.text = "; ".join(x for x in (out.text, f"tensions by HiGHS ({notes[0]})") if x)
         return out
 
