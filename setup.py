@@ -48,6 +48,7 @@ setup(
             "wfs_record = wfs_ros.apps.playback.recorder:main",
             "wfs_play = wfs_ros.apps.playback.player:main",
             "wfs_demo = wfs_ros.apps.demo:main",
+            "wfs_assist = wfs_ros.apps.assist:main",
         ],
     },
 )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -169,7 +170,7 @@ class OsqpLeastNorm:
         self.max_changes = int(max_changes)  # active-set changes tried before OSQP
         self._osqp = osqp
         self.settings = {**OSQP_SETTINGS, **settings}
-        self._prob = None
+        self._prob: Any = None
         self._shape: tuple[int, int] | None = None
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
         self._active: ActiveSet | None = None
@@ -203,17 +204,18 @@ class OsqpLeastNorm:
         data = np.vstack([A, np.ones((1, n))]).ravel(order="F")
         lo = np.concatenate([np.asarray(row_lo, float), np.asarray(lb, float)])
         hi = np.concatenate([np.asarray(row_hi, float), np.asarray(ub, float)])
-        if self._prob is not None and self._shape == (r, n):
-            self._prob.update(Ax=data, l=lo, u=hi)
+        prob: Any = self._prob
+        if prob is not None and self._shape == (r, n):
+            prob.update(Ax=data, l=lo, u=hi)
         else:
             P = sp.identity(n, format="csc")
             Am = sp.csc_matrix((data, indices, indptr), shape=(r + n, n))
-            self._prob = self._osqp.OSQP()
-            self._prob.setup(P, np.zeros(n), Am, lo, hi, **self.settings)
+            prob = self._prob = self._osqp.OSQP()
+            prob.setup(P, np.zeros(n), Am, lo, hi, **self.settings)
             self._shape = (r, n)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PendingDeprecationWarning)
-            res = self._prob.solve(raise_error=False)
+            res = prob.solve(raise_error=False)
             c = self._osqp.constant
             status_val, polished = res.info.status_val, res.info.status_polish == 1
             solved = status_val == c("OSQP_SOLVED")
