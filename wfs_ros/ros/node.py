@@ -17,7 +17,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -38,6 +38,7 @@ from .frames import PoseBuffer
 from .inputs import InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
 from .params import StartupError
 from .service import answer_max_force
+from .wrench import WrenchBuffer
 
 #: CPython's GIL switch interval while the node runs (see :func:`main`)
 SWITCH_INTERVAL_S = 0.0005
@@ -98,6 +99,8 @@ class WFSNode(Node):
             # best effort: matches reliable and best-effort (motion capture) publishers alike
             pose_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
             self.sub_pose = self.create_subscription(PoseStamped, v["thorax_pose_topic"], self._on_pose, pose_qos)
+        wrench_topic = str(v["hand_wrench_topic"]).strip()
+        self.wrenches = WrenchBuffer(wrench_topic) if wrench_topic else None
         self.worker = CycleWorker(
             self.engine,
             InputPipeline(self.mapper, gate),
@@ -110,6 +113,7 @@ class WFSNode(Node):
             free_engine=free_engine,
             rerun=self.rerun,
             poses=self.poses,
+            wrenches=self.wrenches,
         )
         # named after the node's fully qualified name: two nodes never share a diagnostics entry
         self.diagnostics = Diagnostics(
@@ -118,6 +122,11 @@ class WFSNode(Node):
         self.sub = self.create_subscription(
             JointState, v["input_topic"], self._on_joint_state, _reliable(int(v["qos_depth"]))
         )
+        self.sub_wrench = None
+        if self.wrenches is not None:
+            # best effort matches reliable and best-effort F/T publishers alike
+            wq = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.sub_wrench = self.create_subscription(WrenchStamped, wrench_topic, self._on_wrench, wq)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -130,6 +139,7 @@ class WFSNode(Node):
             f"{self.pub_capacity.topic_name}, {self.pub_wfs.topic_name} in frame {cfg.frame_id}"
             + (f" (thorax pose from {self.sub_pose.topic_name})" if self.sub_pose is not None else "")
             + f"; rerun {rerun_mode}"
+            + (f"; hand wrench {self.sub_wrench.topic_name}" if self.sub_wrench is not None else "")
         )
 
     def _load_model(self, v: dict):
@@ -181,6 +191,18 @@ class WFSNode(Node):
                 self.get_logger().warning(f"thorax pose: {reason}", throttle_duration_sec=5.0)
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"thorax pose callback: {type(exc).__name__}: {exc}")
+
+    def _on_wrench(self, msg) -> None:
+        try:
+            st, f = msg.header.stamp, msg.wrench.force
+            self.wrenches.put(
+                st.sec * 1_000_000_000 + st.nanosec,
+                msg.header.frame_id,
+                (f.x, f.y, f.z),
+                self.get_clock().now().nanoseconds,
+            )
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"hand wrench callback: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
 
     def _on_set_parameters(self, changed):
         try:
