@@ -148,7 +148,10 @@ class WFSNode(Node):
 
         hand = params.hand_spec(v)
         try:
-            return for_side(models.load_model(str(v["model"]), forces=str(v["forces"]), hand_point=hand), self.side)
+            model = models.load_model(
+                str(v["model"]), forces=str(v["forces"]), hand_point=hand, surrogate=bool(v["model_surrogate"])
+            )
+            return for_side(model, self.side)
         except Exception as exc:
             raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
 
