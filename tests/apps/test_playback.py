@@ -39,8 +39,8 @@ from wfs_ros.conventions import COORDINATES
 
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
-# own domain id per test session (other test suites may run on this machine at the same time)
-(DOMAIN_ID,) = domain_ids(1, 150 + os.getpid() % 70, "WFS_TEST_PLAYBACK_DOMAIN_ID")
+# ids above ~101 put Fast DDS's ports (7400 + 250 * id + ...) in the kernel's ephemeral port range
+(DOMAIN_ID,) = domain_ids(1, 87, "WFS_TEST_PLAYBACK_DOMAIN_ID")
 TIMEOUT = 30.0
 
 MYOARM_RANGES = np.array(
@@ -311,8 +311,9 @@ def test_bundled_recording(traj):
     # it is the trajectory, published and recorded unchanged (every message, in order)
     t, q, qd = traj
     assert len(recs) == len(t)
-    np.testing.assert_array_equal(np.array([r.positions for r in recs]), q)
-    np.testing.assert_array_equal(np.array([r.velocities for r in recs]), qd)
+    # recorded on another machine: numpy's SIMD paths may differ in the last bit of a sine
+    np.testing.assert_allclose(np.array([r.positions for r in recs]), q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array([r.velocities for r in recs]), qd, rtol=0, atol=1e-12)
 
 
 # --------------------------------------------------------------------------- multi-process DDS

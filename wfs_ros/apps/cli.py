@@ -36,8 +36,9 @@ def _posture(args, model) -> np.ndarray:
 
 def _load(args):
     from ..models import load_model
+    from ..models.mirror import for_side
 
-    return load_model(args.model, forces=args.forces, surrogate=args.surrogate)
+    return for_side(load_model(args.model, forces=args.forces, surrogate=args.surrogate), args.side)
 
 
 def _add_surrogate_arg(p):
@@ -51,6 +52,12 @@ def _add_surrogate_arg(p):
 def _add_model_args(p):
     p.add_argument("--model", default="myoarm", help="myoarm (embedded, default) or PATH.osim")
     _add_surrogate_arg(p)
+    p.add_argument(
+        "--side",
+        choices=("right", "left"),
+        default="right",
+        help="arm side: right (default) or left (the right model mirrored through the sagittal plane, y -> -y)",
+    )
     p.add_argument(
         "--posture-deg",
         nargs="+",
@@ -106,6 +113,7 @@ def cmd_capacity(args) -> int:
     out = res.to_json_dict()
     out["constraints"] = args.constraints
     out["model"] = state.model_name
+    out["side"] = args.side
     out["posture_rad"] = state.q.tolist()
     if args.json:
         print(json.dumps(out))
