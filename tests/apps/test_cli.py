@@ -115,6 +115,10 @@ def test_capacity_left_side_is_the_mirror():
         (["capacity", "--model", "myoarm", "--posture-deg", *P1, "--constraints", "all"], "invalid choice"),
         (["capacity", "--model", "myoarm", "--posture-deg", *P1, "--tol", "-1"], "tol"),
         (["capacity", "--model", "myoarm", "--posture-deg", *P1, "--side", "middle"], "invalid choice"),
+        (["matrices", "--model", "myoarm", "--surrogate", "--posture-deg", *P1], "needs an .osim"),
+        (["matrices", "--model", "/no/such/model.osim", "--surrogate", "--posture-deg", *P1], "not found"),
+        (["surrogate", "build", "/no/such/model.osim"], "not found"),
+        (["study", "--out", "/tmp/x", "--model", "myoarm", "--surrogate"], "--surrogate needs"),
     ],
 )
 def test_errors_are_one_line_exit_2(args, needle):
