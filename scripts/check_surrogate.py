@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Accuracy of the fitted surrogate against the exact OpenSim backend.
 
-Usage: python scripts/check_surrogate.py [-n 2000] [--seed 7] [--osim PATH] [--json out/surrogate_check.json]
+Usage: python scripts/check_surrogate.py [-n 2000] [--seed 7] [--workers 2] [--osim PATH] [--json out/surrogate_check.json]
        [--doc docs/surrogate.md]
 
 Evaluates ``n`` random postures drawn uniformly over the model's ranges (the surrogate is fitted on
