@@ -63,6 +63,7 @@
     service_name: ~/max_force          # [startup] wfs_msgs/srv/MaxForce
     diagnostics_period: 1.0            # [startup] s
     max_rate: 0.0                      # [startup] Hz, at most this many computed cycles per second (0 = no cap); inputs in between are answered superseded
+    stage_trace: ""                    # [startup] benchmarks: .npz of every answer's stage times, written at the stop
 
     # ---- rerun [startup] -------------------------------------------------------------------
     # off | file:PATH.rrd | spawn (local viewer) | serve (gRPC server; rerun binds it to ALL

@@ -26,6 +26,7 @@ from .convert import (
     delete_marker,
     jrf_vector,
     polytope_marker,
+    status_code,
     status_only_capacity,
     status_only_message,
     wfs_message,
@@ -41,6 +42,27 @@ class Item:
     msg: Any
     recv_mono: float
     recv_clock_ns: int
+
+
+class StageTrace:
+    """Per-answer stage times for benchmarks (``stage_trace`` parameter): one row per answer,
+    wall-clock ``time.time_ns()`` values (the node clock is the system clock), saved as ``.npz``
+    by :meth:`save`.  Columns :data:`COLUMNS`; 0 where a stage did not happen (not computed)."""
+
+    COLUMNS = ("stamp", "status", "computed", "recv", "start", "c0", "c1", "built", "published", "lps")
+
+    def __init__(self, path: str, capacity: int = 1 << 18):
+        self.path = str(path)
+        self.rows = np.zeros((capacity, len(self.COLUMNS)), dtype=np.int64)
+        self.n = 0
+
+    def add(self, *row: int) -> None:
+        if self.n < len(self.rows):
+            self.rows[self.n] = row
+            self.n += 1
+
+    def save(self) -> None:
+        np.savez(self.path, rows=self.rows[: self.n], columns=np.array(self.COLUMNS))
 
 
 @dataclass
@@ -77,8 +99,11 @@ class CycleWorker:
         max_rate: float = 0.0,
         free_engine=None,
         rerun=None,
+        trace: StageTrace | None = None,
     ):
         self.engine, self.free_engine, self.rerun = engine, free_engine, rerun
+        self.trace = trace
+        self._t_start = 0  # time.time_ns() at the start of the current cycle (for the trace)
         self.inputs, self.stats, self.out, self.log = inputs, stats, outputs, logger
         self.model_name = model_name
         self.slot = LatestSlot()
@@ -115,6 +140,8 @@ class CycleWorker:
         self.slot.close()
         if self._thread.is_alive():
             self._thread.join(timeout)
+        if self.trace is not None:
+            self.trace.save()
 
     def put(self, item: Item) -> None:
         self.slot.put(item)
@@ -135,6 +162,7 @@ class CycleWorker:
 
     # -- one cycle
     def cycle(self, superseded: list, latest: Item) -> None:
+        self._t_start = time.time_ns()
         cfg = self.config
         self.apply_config(cfg)
         newer = stamp_of(latest)
@@ -178,6 +206,9 @@ class CycleWorker:
                 q=q,
             )
             self.out.wfs.publish(m)
+        if self.trace is not None and item is not None:
+            t = time.time_ns()
+            self.trace.add(stamp_ns, status_code(status), 0, item.recv_clock_ns, self._t_start, 0, 0, 0, t, 0)
         if clear_marker and self.out.marker.get_subscription_count():
             self.out.marker.publish(delete_marker(stamp_ns, frame_id=cfg.frame_id))
         lat = time.monotonic() - item.recv_mono if item is not None else None
@@ -224,6 +255,7 @@ class CycleWorker:
                 self.stats.count("future_stamp")
                 self.log.warning(d.reason, throttle_duration_sec=5.0)
             t_c0 = time.perf_counter()
+            w_c0 = time.time_ns()
             try:
                 cyc = self.engine.compute(d.q)
             except Exception as exc:  # noqa: BLE001 - solver / model fault: status, then a cold restart
@@ -234,6 +266,7 @@ class CycleWorker:
                 self.log.error(text, throttle_duration_sec=5.0)
                 return
             t_c1 = time.perf_counter()
+            w_c1 = time.time_ns()
             res = cyc.result
             problem = check_result(res) if res.ok else ""
             if problem:  # the core claimed a polytope that is not one: never published as such
@@ -272,8 +305,22 @@ class CycleWorker:
                     note=d.reason,
                 )
             t_m = time.perf_counter()
+            w_m = time.time_ns()
             self.out.capacity.publish(cap)
             answered = True
+            if self.trace is not None:
+                self.trace.add(
+                    stamp,
+                    cap.status,
+                    1,
+                    item.recv_clock_ns,
+                    self._t_start,
+                    w_c0,
+                    w_c1,
+                    w_m,
+                    time.time_ns(),
+                    int(res.lp_count),
+                )
             if full is not None:
                 self.out.wfs.publish(full)
             t_p = time.perf_counter()

@@ -31,7 +31,7 @@ from .. import limit_blas_threads
 from ..conventions import Status
 from ..core.engine import CapacityEngine
 from . import params
-from .cycle import CycleWorker, Item, Outputs
+from .cycle import CycleWorker, Item, Outputs, StageTrace
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
 from .inputs import InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
@@ -98,6 +98,7 @@ class WFSNode(Node):
             max_rate=float(v["max_rate"]),
             free_engine=free_engine,
             rerun=self.rerun,
+            trace=StageTrace(str(v["stage_trace"])) if v["stage_trace"] else None,
         )
         self.diagnostics = Diagnostics(f"{node_name}: wrench feasible set", self.model_name, self.stats, self.rerun)
         self.sub = self.create_subscription(

@@ -154,6 +154,13 @@ PARAMETERS: tuple[Param, ...] = (
         (0.0, 10000.0),
         read_only=True,
     ),
+    Param(
+        "stage_trace",
+        "",
+        "benchmarks: write every answer's stage times (receive, queue, compute, build, publish; wall "
+        "clock ns) to this .npz file when the node stops ('' = off)",
+        read_only=True,
+    ),
     # -- rerun
     Param(
         "rerun",

@@ -1,0 +1,459 @@
+#!/usr/bin/env python3
+"""The node end to end: player process -> ``wfs_node`` process -> consumer process, over DDS.
+
+    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_node.py [--recording real_motion paper_postures]
+        [--wfs] [--best-effort] [--max-samples N] [--json out/bench_node.json] [--domain-id 25]
+
+For each recording (bundled ``paper_postures`` and the real-motion set by default):
+
+* the node (``python -m wfs_ros.ros.node`` with config/wfs.yaml and ``stage_trace``) is started
+  and its start-up time taken (launch -> its ``~/capacity`` publisher matched by the consumer);
+* the consumer (this script with ``--consumer``, its own process) subscribes ``~/capacity``
+  with the default QoS a user writes (reliable, keep-last, depth 10; ``--consumer-depth``),
+  optionally ``~/wfs`` (``--wfs``), takes the serialised bytes (their size) and deserialises
+  them, and stamps every arrival with the wall clock;
+* the player (``wfs_ros.apps.playback.player --restamp``: current stamps, recorded 100 Hz
+  intervals; ``--best-effort`` for a best-effort publisher) starts once the node's input is
+  matched;
+* then the node is stopped (SIGINT) and writes its stage trace.
+
+Figures (printed, and written as JSON): share of inputs computed; per stage p50/p99/max —
+*receive* (input stamp -> the node's callback), *queue* (callback -> cycle start), *compute*
+(the engine), *build* (messages), *publish* (the ``publish`` call), *deliver* (publish returned
+-> consumer callback); *end-to-end* (input stamp -> answer in the consumer) for computed answers
+and for all; answers lost (stamps sent but never received) and duplicated; message sizes; node
+RSS; and the core for the same inputs in this process afterwards (``CapacityEngine.compute`` on
+exactly the postures the node computed, in the same order, warm, back to back), with the ratio
+node compute / core compute cycle by cycle.  Every process uses its own ``ROS_DOMAIN_ID``
+(``--domain-id``), localhost discovery and the loopback DDS profile; waits are on matched
+endpoints (no fixed sleeps).  The machine is usually shared: compare ratios of one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+INPUT_TOPIC = "/human/joint_states"
+CAPACITY_TOPIC = "/wfs_node/capacity"
+WFS_TOPIC = "/wfs_node/wfs"
+GEOMETRY = (0, 1, 5)  # STATUS_OK, STATUS_ITERATION_CAP, STATUS_INPUT_CLAMPED
+
+
+def pct(a, p) -> float:
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(np.percentile(a, p)) if a.size else float("nan")
+
+
+def dist_ms(ns) -> dict:
+    ms = np.asarray(ns, dtype=float) * 1e-6
+    return {"n": int(ms.size), "p50": pct(ms, 50), "p99": pct(ms, 99), "max": float(np.max(ms)) if ms.size else None}
+
+
+# -- consumer process -------------------------------------------------------------------------------
+def consumer(args) -> int:
+    """Subscribes the answers; prints ``ready`` once matched with the node (its publishers and one
+    diagnostics message), then records until stdin says ``expect N`` and N stamps have arrived
+    (or ``--drain-timeout`` passed); writes ``--out`` (.npz)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
+    from wfs_msgs.msg import WrenchCapacity, WrenchFeasibleSet
+
+    rclpy.init()
+    node = rclpy.create_node("bench_consumer")
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=args.consumer_depth, reliability=ReliabilityPolicy.RELIABLE)
+    rows: list[tuple] = []  # (stamp, status, recv_ns, size, compute_time_ns)
+    wfs_rows: list[tuple] = []
+    diag = [0]
+
+    def on_cap(raw):
+        t = time.time_ns()
+        m = deserialize_message(raw, WrenchCapacity)
+        s = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        ct = m.compute_time
+        rows.append((s, m.status, t, len(raw), int(ct * 1e9) if ct == ct else -1))
+
+    def on_wfs(raw):
+        t = time.time_ns()
+        m = deserialize_message(raw, WrenchFeasibleSet)
+        wfs_rows.append((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.status, t, len(raw), 0))
+
+    def on_diag(_m):
+        diag[0] += 1
+
+    sub = node.create_subscription(WrenchCapacity, CAPACITY_TOPIC, on_cap, qos, raw=True)
+    subs = [sub]
+    if args.wfs:
+        subs.append(node.create_subscription(WrenchFeasibleSet, WFS_TOPIC, on_wfs, qos, raw=True))
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    expect = [None]
+
+    def read_stdin():
+        for line in sys.stdin:
+            if line.startswith("expect"):
+                expect[0] = int(line.split()[1])
+        if expect[0] is None:
+            expect[0] = -1  # stdin closed: stop
+
+    threading.Thread(target=read_stdin, daemon=True).start()
+    t_end = time.monotonic() + 180.0
+    while not (all(s.get_publisher_count() >= 1 for s in subs) and diag[0] >= 1):
+        ex.spin_once(timeout_sec=0.05)
+        if time.monotonic() > t_end:
+            print("timeout", flush=True)
+            return 3
+    print("ready", flush=True)
+    deadline = None
+    while True:
+        ex.spin_once(timeout_sec=0.05)
+        if expect[0] is not None:
+            if deadline is None:
+                deadline = time.monotonic() + args.drain_timeout
+            if expect[0] < 0 or len({r[0] for r in rows}) >= expect[0] or time.monotonic() > deadline:
+                break
+    np.savez(
+        args.out,
+        cap=np.array(rows, dtype=np.int64).reshape(-1, 5),
+        wfs=np.array(wfs_rows, dtype=np.int64).reshape(-1, 5),
+    )
+    print("done", flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+# -- orchestration --------------------------------------------------------------------------------
+def _env(domain: int, tmp: Path) -> dict:
+    from wfs_ros.ros.dds import loopback_env
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    return loopback_env(env, tmp)
+
+
+def _readline(proc, want: str, timeout: float) -> None:
+    box: list[str] = []
+
+    def rd():
+        while True:
+            line = proc.stdout.readline()
+            if not line or line.strip() in (want, "timeout"):
+                box.append(line.strip())
+                return
+
+    t = threading.Thread(target=rd, daemon=True)
+    t.start()
+    t.join(timeout)
+    if not box or box[0] != want:
+        raise RuntimeError(f"consumer did not say {want!r} within {timeout:g} s ({box})")
+
+
+def run_one(args, name: str, tmp: Path) -> dict:
+    import psutil
+
+    from wfs_ros.apps.playback import BUNDLED_RECORDING
+    from wfs_ros.apps.playback.bag import read_joint_states
+
+    bag = BUNDLED_RECORDING.parent / name
+    recs = read_joint_states(bag)
+    n_total = len(recs)
+    if args.max_samples and args.max_samples < n_total:
+        # a cut of the bag for the player: the first N samples
+        bag = _cut_bag(bag, args.max_samples, tmp / f"{name}_cut")
+        recs = recs[: args.max_samples]
+    Q = np.array([r.positions for r in recs])
+    offs = np.array([r.stamp_ns for r in recs], dtype=np.int64)
+    offs -= offs[0]
+    env = _env(args.domain_id, tmp)
+    trace = tmp / f"{name}_trace.npz"
+    cons_out = tmp / f"{name}_consumer.npz"
+    node_cmd = [
+        sys.executable,
+        "-m",
+        "wfs_ros.ros.node",
+        "--ros-args",
+        "--params-file",
+        str(REPO / "config" / "wfs.yaml"),
+        "-p",
+        f"stage_trace:={trace}",
+    ]
+    for a in args.node_arg:
+        node_cmd += ["-p", a]
+    log_path = tmp / f"{name}_node.log"
+    t_launch = time.monotonic()
+    with open(log_path, "w") as log:
+        node = subprocess.Popen(node_cmd, env=env, cwd=str(REPO), stdout=log, stderr=subprocess.STDOUT)
+    ccmd = [
+        sys.executable,
+        __file__,
+        "--consumer",
+        "--out",
+        str(cons_out),
+        "--consumer-depth",
+        str(args.consumer_depth),
+    ]
+    if args.wfs:
+        ccmd.append("--wfs")
+    cons = subprocess.Popen(ccmd, env=env, cwd=str(REPO), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    player = None
+    rss: list[float] = []
+    try:
+        _readline(cons, "ready", 180.0)
+        startup_s = time.monotonic() - t_launch
+        pnode = psutil.Process(node.pid)
+        pcmd = [
+            sys.executable,
+            "-m",
+            "wfs_ros.apps.playback.player",
+            str(bag),
+            "--topic",
+            INPUT_TOPIC,
+            "--rate",
+            "1",
+            "--restamp",
+            "--wait-subscribers",
+            "1",
+            "--wait-timeout",
+            "60",
+            "--json",
+        ]
+        if args.best_effort:
+            pcmd.append("--best-effort")
+        player = subprocess.Popen(
+            pcmd, env=env, cwd=str(REPO), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        while player.poll() is None:
+            rss.append(pnode.memory_info().rss / 1e6)
+            time.sleep(0.5)
+        out, err = player.communicate()
+        try:
+            play = json.loads(out.strip().splitlines()[-1])
+        except (IndexError, ValueError):
+            raise RuntimeError(f"player exited with {player.returncode}: {out[-500:]} {err[-1500:]}") from None
+        print(f"  player: {play.get('sent')} sent in {play.get('duration_s', float('nan')):.1f} s", flush=True)
+        cons.stdin.write(f"expect {play['sent']}\n")
+        cons.stdin.flush()
+        cons.wait(args.drain_timeout + 30)
+        rss.append(pnode.memory_info().rss / 1e6)
+    finally:
+        if player is not None and player.poll() is None:
+            player.kill()
+        if cons.poll() is None:
+            cons.kill()
+        if node.poll() is None:
+            node.send_signal(signal.SIGINT)
+            try:
+                node.wait(30)
+            except subprocess.TimeoutExpired:
+                node.kill()
+    tr = np.load(trace)
+    cols = [str(c) for c in tr["columns"]]
+    T = {c: tr["rows"][:, i] for i, c in enumerate(cols)}
+    C = np.load(cons_out)
+    cap, wfs = C["cap"], C["wfs"]
+    return analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_total)
+
+
+def _cut_bag(bag: Path, n: int, out: Path) -> Path:
+    """The first ``n`` JointState messages of ``bag`` as a bag of their own (rosbags writer)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as r, Writer(out, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = [c for c in r.connections if c.msgtype == "sensor_msgs/msg/JointState"][0]
+        wc = w.add_connection(conn.topic, conn.msgtype, typestore=ts)
+        for k, (_c, t, raw) in enumerate(r.messages(connections=[conn])):
+            if k >= n:
+                break
+            w.write(wc, t, raw)
+    return out
+
+
+def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_total) -> dict:
+    sent = int(play["sent"])
+    stamps_c = cap[:, 0]
+    uniq, counts = np.unique(stamps_c, return_counts=True)
+    t0_stamp = int(T["stamp"].min()) if len(T["stamp"]) else 0
+    # every sent stamp: t0 + recorded offset (the player's restamp keeps the recorded intervals)
+    sent_stamps = t0_stamp + offs[:sent]
+    lost = int(np.sum(~np.isin(sent_stamps, uniq)))
+    dup = int(np.sum(counts > 1))
+    comp = T["computed"] == 1
+    recv_by = dict(zip(cap[:, 0].tolist(), cap[:, 2].tolist()))
+    pub = T["published"]
+    deliver = np.array([recv_by.get(s, -1) for s in T["stamp"].tolist()], dtype=np.int64)
+    ok = deliver > 0
+    stages = {
+        "receive": dist_ms(T["recv"] - T["stamp"]),
+        "queue": dist_ms((T["start"] - T["recv"])[comp]),
+        "compute": dist_ms((T["c1"] - T["c0"])[comp]),
+        "build": dist_ms((T["built"] - T["c1"])[comp]),
+        "publish": dist_ms((pub - T["built"])[comp]),
+        "deliver": dist_ms((deliver - pub)[ok & comp]),
+        "deliver_all": dist_ms((deliver - pub)[ok]),
+    }
+    geo = np.isin(cap[:, 1], GEOMETRY)
+    e2e = {
+        "computed": dist_ms(cap[geo, 2] - cap[geo, 0]),
+        "all": dist_ms(cap[:, 2] - cap[:, 0]),
+    }
+    statuses = {int(k): int(v) for k, v in zip(*np.unique(T["status"], return_counts=True))}
+    # the first computed answer after each superseded run: how late
+    order = np.argsort(T["stamp"])
+    st_sorted, comp_sorted = T["stamp"][order], comp[order]
+    after_sup = [i for i in range(1, len(order)) if comp_sorted[i] and not comp_sorted[i - 1]]
+    late_after = [(recv_by.get(int(st_sorted[i]), 0) - int(st_sorted[i])) * 1e-6 for i in after_sup]
+    # the core on the postures the node computed, same order, warm, back to back, in this process
+    idx = np.searchsorted(offs[:sent], T["stamp"][comp] - t0_stamp)
+    idx = np.clip(idx, 0, len(Q) - 1)
+    core = core_on(Q[idx])
+    node_ct = (T["c1"] - T["c0"])[comp] * 1e-9
+    ratio = node_ct / np.maximum(core["total_s"], 1e-6)
+    sizes = cap[:, 3]
+    out = {
+        "recording": name,
+        "samples_in_recording": n_total,
+        "sent": sent,
+        "player": {k: play.get(k) for k in ("duration_s", "lateness_us")},
+        "startup_s": startup_s,
+        "answers_received": int(len(cap)),
+        "answered_stamps": int(len(uniq)),
+        "lost": lost,
+        "duplicated": dup,
+        "computed": int(comp.sum()),
+        "share_computed": float(comp.sum() / max(sent, 1)),
+        "statuses": statuses,
+        "stages_ms": stages,
+        "end_to_end_ms": e2e,
+        "first_after_superseded_ms": {
+            "n": len(late_after),
+            "p50": pct(late_after, 50),
+            "max": max(late_after) if late_after else None,
+        },
+        "lp_count": {"p50": pct(T["lps"][comp], 50), "p99": pct(T["lps"][comp], 99)},
+        "capacity_bytes": {
+            "computed_p50": pct(sizes[geo], 50),
+            "computed_max": float(sizes[geo].max()) if geo.any() else None,
+            "status_only": pct(sizes[~geo], 50),
+        },
+        "wfs_bytes": {"p50": pct(wfs[:, 3], 50), "max": float(wfs[:, 3].max()) if len(wfs) else None},
+        "wfs_answers": int(len(wfs)),
+        "node_rss_mb": {"max": max(rss) if rss else None, "end": rss[-1] if rss else None},
+        "core_same_inputs_ms": {
+            "p50": 1e3 * pct(core["total_s"], 50),
+            "p99": 1e3 * pct(core["total_s"], 99),
+            "max": 1e3 * float(core["total_s"].max()),
+        },
+        "node_compute_ms": {
+            "p50": 1e3 * pct(node_ct, 50),
+            "p99": 1e3 * pct(node_ct, 99),
+            "max": 1e3 * pct(node_ct, 100),
+        },
+        "ratio_node_over_core": {
+            "p50_of_ratios": pct(ratio, 50),
+            "p50s": pct(node_ct, 50) / pct(core["total_s"], 50),
+            "p99s": pct(node_ct, 99) / pct(core["total_s"], 99),
+        },
+        "node_log": str(log_path),
+    }
+    return out
+
+
+def core_on(Q) -> dict:
+    from wfs_ros import limit_blas_threads
+    from wfs_ros.core.engine import CapacityEngine
+    from wfs_ros.core.problem import WFSOptions
+    from wfs_ros.models import load_model
+
+    limit_blas_threads()
+    eng = CapacityEngine(load_model("myoarm"), WFSOptions(), warm=True)
+    eng.compute(Q[0])  # JIT and one cold cycle, as the node does before answering
+    eng.reset()
+    tot = np.zeros(len(Q))
+    for i, q in enumerate(Q):
+        tot[i] = eng.compute(q).timings["total"]
+    return {"total_s": tot}
+
+
+def report(r: dict) -> str:
+    s = r["stages_ms"]
+    lines = [
+        f"== {r['recording']}: {r['sent']} inputs at 100 Hz, computed {r['computed']} "
+        f"({100 * r['share_computed']:.1f} %), lost {r['lost']}, duplicated {r['duplicated']}; start-up "
+        f"{r['startup_s']:.2f} s; node RSS max {r['node_rss_mb']['max']:.0f} MB",
+        f"  {'stage':12s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}",
+    ]
+    for k, v in s.items():
+        lines.append(f"  {k:12s} {v['p50']:8.2f} {v['p99']:8.2f} {(v['max'] or float('nan')):8.2f}")
+    for k, v in r["end_to_end_ms"].items():
+        lines.append(f"  e2e {k:8s} {v['p50']:8.2f} {v['p99']:8.2f} {(v['max'] or float('nan')):8.2f}")
+    f = r["first_after_superseded_ms"]
+    lines.append(f"  first computed answer after superseded inputs: n {f['n']}, p50 {f['p50']:.1f} ms, max {f['max']}")
+    c, nc, rr = r["core_same_inputs_ms"], r["node_compute_ms"], r["ratio_node_over_core"]
+    lines.append(
+        f"  compute node p50/p99/max {nc['p50']:.2f}/{nc['p99']:.2f}/{nc['max']:.2f} ms, core on the same inputs "
+        f"{c['p50']:.2f}/{c['p99']:.2f}/{c['max']:.2f} ms: ratio p50 of ratios {rr['p50_of_ratios']:.2f}, "
+        f"p50s {rr['p50s']:.2f}, p99s {rr['p99s']:.2f}"
+    )
+    lines.append(
+        f"  capacity bytes computed p50 {r['capacity_bytes']['computed_p50']:.0f} max "
+        f"{r['capacity_bytes']['computed_max']}, status-only {r['capacity_bytes']['status_only']:.0f}; "
+        f"wfs answers {r['wfs_answers']} p50 {r['wfs_bytes']['p50']:.0f} B; LPs p50 {r['lp_count']['p50']:.0f}"
+    )
+    lines.append(f"  statuses {r['statuses']}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recording", nargs="+", default=["paper_postures", "real_motion"])
+    ap.add_argument("--wfs", action="store_true", help="the consumer also subscribes ~/wfs")
+    ap.add_argument("--best-effort", action="store_true", help="best-effort JointState publisher")
+    ap.add_argument("--consumer-depth", type=int, default=10)
+    ap.add_argument("--max-samples", type=int, default=0, help="play only the first N samples (0 = all)")
+    ap.add_argument("--node-arg", action="append", default=[], metavar="NAME:=VALUE")
+    ap.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "25")))
+    ap.add_argument("--drain-timeout", type=float, default=10.0)
+    ap.add_argument("--json", type=Path, default=REPO / "out" / "bench_node.json")
+    ap.add_argument("--consumer", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--out", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.consumer:
+        return consumer(args)
+    tmp = Path(tempfile.mkdtemp(prefix="wfs_bench_node_"))
+    results = {
+        "machine": {"node": platform.node(), "cpus": os.cpu_count(), "shared": True, "load": os.getloadavg()},
+        "options": {k: v for k, v in vars(args).items() if k not in ("consumer", "out", "json")},
+        "runs": [],
+    }
+    for name in args.recording:
+        r = run_one(args, name, tmp)
+        print(report(r), flush=True)
+        results["runs"].append(r)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(results, indent=1, default=str))
+    print(f"wrote {args.json} (machine shared; load {os.getloadavg()[0]:.1f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
