@@ -302,14 +302,20 @@ def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_
     pub = T["published"]
     deliver = np.array([recv_by.get(s, -1) for s in T["stamp"].tolist()], dtype=np.int64)
     ok = deliver > 0
+    dds = T["dds"] > 0
     stages = {
-        "receive": dist_ms(T["recv"] - T["stamp"]),
+        # input stamp (the player's clock at the send) -> DDS reception in the node
+        "receive": dist_ms((T["dds"] - T["stamp"])[dds]),
+        # DDS reception -> the node's callback (waits for the cycle in progress)
+        "callback": dist_ms((T["recv"] - T["dds"])[dds]),
+        # callback -> start of the cycle that answers it
         "queue": dist_ms((T["start"] - T["recv"])[comp]),
         "compute": dist_ms((T["c1"] - T["c0"])[comp]),
         "build": dist_ms((T["built"] - T["c1"])[comp]),
-        "publish": dist_ms((pub - T["built"])[comp]),
-        "deliver": dist_ms((deliver - pub)[ok & comp]),
-        "deliver_all": dist_ms((deliver - pub)[ok]),
+        "publish": dist_ms((pub - T["built"])[comp]),  # the publish call
+        # publish call -> consumer callback (the consumer may get it before the call returns)
+        "deliver": dist_ms((deliver - T["built"])[ok & comp]),
+        "deliver_all": dist_ms((deliver - np.where(comp, T["built"], pub))[ok]),
     }
     geo = np.isin(cap[:, 1], GEOMETRY)
     e2e = {

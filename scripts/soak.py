@@ -194,7 +194,7 @@ def run(args) -> dict:
             "--loop",
             "--restamp",
             "--wait-subscribers",
-            "2",
+            "3",  # the node's reliable and best-effort input subscriptions, and this process
             "--wait-timeout",
             "60",
             "--json",

@@ -143,7 +143,7 @@ def recorded(tmp_path_factory):
         out.wait_for(f"output {WFS}: matched 1 publisher(s)")
         play = subprocess.run(
             [sys.executable, "-m", "wfs_ros.apps.playback.player", str(tmp / "src"), "--rate", "2"]
-            + ["--wait-subscribers", "2", "--json"],  # the node and the recorder
+            + ["--wait-subscribers", "3", "--json"],  # the node (two input subscriptions) and the recorder
             env=env,
             capture_output=True,
             text=True,

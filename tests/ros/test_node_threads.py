@@ -1,10 +1,11 @@
-"""Thread safety of the node: every model call happens on the worker thread, one at a time.
+"""Thread safety of the node: every model call happens on the node's loop thread, one at a time.
 
 The node runs in this process with a rerun file sink and ``rerun_unconstrained`` (a second
-polytope per cycle, through a second engine on the same model).  The model is wrapped: every
-``state()`` call records its thread and whether it overlapped another call.  Inputs go through
-the subscription callback, so the worker thread and the rerun thread run as in the node
-process.  The rerun sink only logs: the unconstrained polytope must still reach the .rrd.
+polytope per cycle, through a second engine on the same model), its loop (``spin``) on a
+thread of its own.  The model is wrapped: every ``state()`` call records its thread and
+whether it overlapped another call.  Inputs go through the subscription callback, so the loop
+and the rerun thread run as in the node process.  The rerun sink only logs: the unconstrained
+polytope must still reach the .rrd.
 """
 
 from __future__ import annotations
@@ -72,11 +73,12 @@ def _joint_state(stamp_ns, q):
 
 
 def test_model_calls_stay_on_the_worker_thread(tmp_path, monkeypatch):
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rerun.chunk import RrdReader
 
     import wfs_ros.models
-    from wfs_ros.ros.node import WFSNode
+    from wfs_ros.ros.node import WFSNode, spin
 
     wrapped = []
     real_load = wfs_ros.models.load_model
@@ -97,21 +99,30 @@ def test_model_calls_stay_on_the_worker_thread(tmp_path, monkeypatch):
             Parameter("rerun_unconstrained", value=True),
         ],
     )
+    (model,) = wrapped
+    assert model.threads, "no warm-up cycle at start-up"
+    model.threads.clear()  # the warm-up ran in the constructor, before the endpoints existed
     answers: list = []
     node.pub_capacity.publish = answers.append
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    stop = threading.Event()
+    loop = threading.Thread(target=spin, args=(executor, node), kwargs={"stop": stop}, name="wfs_spin")
+    loop.start()  # the node's loop, as main() runs it
     try:
-        (model,) = wrapped
         q0 = np.radians(PAPER_POSTURES_DEG["posture1"])
         t0 = time.time_ns() - 10**9
         for k in range(N_INPUTS):  # small steps: mostly warm cycles, as from a real arm
             q = q0 + np.radians(0.5 * k) * np.array([1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0])
-            node._on_joint_state(_joint_state(t0 + k * 20_000_000, q))  # the subscription callback
+            node._on_joint_state(_joint_state(t0 + k * 20_000_000, q), None)  # the subscription callback
             time.sleep(0.02)
         t_end = time.monotonic() + 60.0
         while len(answers) < N_INPUTS and time.monotonic() < t_end:
             time.sleep(0.01)
         assert len(answers) == N_INPUTS, f"{len(answers)} of {N_INPUTS} inputs answered"
     finally:
+        stop.set()
+        loop.join(10)
         node.close()  # the rerun thread logs what is pending and writes the .rrd
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -204,7 +204,7 @@ def play(bag: Path, args, env: dict, duration_s: float) -> dict:
         str(args.rate),
         "--restamp",
         "--wait-subscribers",
-        "2",
+        "3",  # the node's reliable and best-effort input subscriptions, and the checker
         "--wait-timeout",
         str(args.timeout),
         "--json",

@@ -1,22 +1,28 @@
-"""The node's worker thread: every input stamp gets exactly one answer.
+"""The node's cycles: every input stamp gets exactly one answer.
 
-The subscription callback only puts the message into a newest-only slot.  The worker takes
-everything stored since its last cycle: all but the newest are answered at once as
-superseded (no geometry); the newest goes through the input layer (:mod:`.inputs`), is
-computed by the capacity engine and answered.  A failed cycle drops the warm-start state and
-replaces the LP backend.  Every model and engine call happens on this thread: with
+The subscription callback only puts the message into a newest-only slot.  The node's spin loop
+(:func:`wfs_ros.ros.node.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
+on the same thread: it takes everything stored since the last cycle, answers all but the newest
+at once as superseded (no geometry), and the newest goes through the input layer
+(:mod:`.inputs`), is computed by the capacity engine and answered.  One Python thread does the
+ROS work and the computation in turn, so the two never compete for the GIL (a second thread
+made every cycle wait for it: the numba kernels and HiGHS release the GIL and had to win it
+back each time).  A failed cycle drops the warm-start state and replaces the LP backend.  With
 ``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
-answer is published, and only the finished result goes to the rerun sink.
+answer is published, and only the finished result goes to the rerun sink (its own thread).
 """
 
 from __future__ import annotations
 
+import copy
+import math
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from std_msgs.msg import Header
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
@@ -29,6 +35,7 @@ from .convert import (
     status_code,
     status_only_capacity,
     status_only_message,
+    time_msg,
     wfs_message,
 )
 from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
@@ -37,11 +44,13 @@ from .params import RuntimeConfig
 
 @dataclass
 class Item:
-    """One received message with its receive times (monotonic s, node clock ns)."""
+    """One received message with its receive times (monotonic s, node clock ns at the callback;
+    ``dds_ns``: when DDS received it, wall clock ns from the message info, 0 if unknown)."""
 
     msg: Any
     recv_mono: float
     recv_clock_ns: int
+    dds_ns: int = 0
 
 
 class StageTrace:
@@ -49,7 +58,7 @@ class StageTrace:
     wall-clock ``time.time_ns()`` values (the node clock is the system clock), saved as ``.npz``
     by :meth:`save`.  Columns :data:`COLUMNS`; 0 where a stage did not happen (not computed)."""
 
-    COLUMNS = ("stamp", "status", "computed", "recv", "start", "c0", "c1", "built", "published", "lps")
+    COLUMNS = ("stamp", "status", "computed", "dds", "recv", "start", "c0", "c1", "built", "published", "lps")
 
     def __init__(self, path: str, capacity: int = 1 << 18):
         self.path = str(path)
@@ -84,7 +93,8 @@ def stamp_of(item: Item) -> int | None:
 
 
 class CycleWorker:
-    """Owns the cycle loop; ``engine`` (and ``free_engine``) are used on its thread only."""
+    """The cycles; ``engine`` (and ``free_engine``) are used by :meth:`run_pending` /
+    :meth:`cycle` only, on the thread that runs them."""
 
     def __init__(
         self,
@@ -111,18 +121,18 @@ class CycleWorker:
         self._config = config
         self.latest = None  # (stamp_ns, Cycle) of the newest good cycle: what the service answers at
         self._min_period = 1.0 / max_rate if max_rate > 0 else 0.0
-        self._last_cycle = 0.0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="wfs_worker", daemon=True)
+        self._last_cycle = -math.inf
+        self._template_cfg: RuntimeConfig | None = None
+        self._template: tuple = ()
 
-    # -- configuration and state shared with the executor thread
+    # -- configuration and state shared with the callbacks
     @property
     def config(self) -> RuntimeConfig:
         with self._lock:
             return self._config
 
     def set_config(self, cfg: RuntimeConfig) -> None:
-        """Applied by the worker before its next cycle."""
+        """Applied before the next cycle."""
         with self._lock:
             self._config = cfg
 
@@ -131,50 +141,69 @@ class CycleWorker:
         with self._lock:
             return self.latest, self._config
 
-    # -- thread
-    def start(self) -> None:
-        self._thread.start()
-
-    def close(self, timeout: float = 10.0) -> None:
-        self._stop.set()
-        self.slot.close()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-        if self.trace is not None:
-            self.trace.save()
-
+    # -- hand-off and the cycle loop's step
     def put(self, item: Item) -> None:
         self.slot.put(item)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
+    def due_in(self) -> float | None:
+        """Seconds until the next cycle may run (<= 0: now), None when no input is waiting."""
+        if not len(self.slot):
+            return None
+        return self._last_cycle + self._min_period - time.monotonic()
+
+    def run_pending(self) -> bool:
+        """One cycle on the inputs stored since the last one, if any and ``max_rate`` allows it
+        (the inputs arriving meanwhile supersede them); never raises."""
+        try:
+            due = self.due_in()
+            if due is None or due > 0:
+                return False
+            superseded, latest = self.slot.take(timeout=0)
+            if latest is None:
+                return False
+            self._last_cycle = time.monotonic()
+            self.cycle(superseded, latest)
+            return True
+        except Exception as exc:  # noqa: BLE001 - the loop never dies
+            self.log.error(f"cycle: {type(exc).__name__}: {exc}")
+            return False
+
+    def answer_superseded(self) -> int:
+        """Answers every waiting input but the newest as superseded, now (not with the next
+        cycle): the answers leave at the pace the inputs came, not as one burst after a wait
+        (``max_rate``) or a slow cycle.  Returns how many."""
+        try:
+            older, newest = self.slot.take_older()
+            if older:
+                self._answer_superseded(older, stamp_of(newest), self.config)
+            return len(older)
+        except Exception as exc:  # noqa: BLE001 - the loop never dies
+            self.log.error(f"superseded answers: {type(exc).__name__}: {exc}")
+            return 0
+
+    def _answer_superseded(self, items: list, newer, cfg: RuntimeConfig) -> None:
+        for item in items:
             try:
-                wait = self._last_cycle + self._min_period - time.monotonic()
-                if wait > 0 and self._stop.wait(wait):  # max_rate: newer inputs supersede meanwhile
-                    break
-                superseded, latest = self.slot.take(timeout=0.2)
-                if latest is None:
-                    continue
-                self._last_cycle = time.monotonic()
-                self.cycle(superseded, latest)
-            except Exception as exc:  # noqa: BLE001 - the worker never dies
-                self.log.error(f"worker: {type(exc).__name__}: {exc}")
+                self._not_computed(self.inputs.supersede(stamp_of(item), item.recv_clock_ns, newer), cfg, item)
+            except Exception as exc:  # noqa: BLE001
+                self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
+
+    def close(self) -> None:
+        """After the last cycle: writes the stage trace (``stage_trace``)."""
+        self.slot.close()
+        if self.trace is not None:
+            self.trace.save()
 
     # -- one cycle
     def cycle(self, superseded: list, latest: Item) -> None:
         self._t_start = time.time_ns()
         cfg = self.config
         self.apply_config(cfg)
-        newer = stamp_of(latest)
-        for item in superseded:
-            try:
-                self._not_computed(self.inputs.supersede(stamp_of(item), item.recv_clock_ns, newer), cfg, item)
-            except Exception as exc:  # noqa: BLE001
-                self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
+        self._answer_superseded(superseded, stamp_of(latest), cfg)
         self._process(latest, cfg)
 
     def apply_config(self, cfg: RuntimeConfig) -> None:
-        """Worker thread, between cycles."""
+        """Between cycles."""
         eng = self.engine
         if cfg.options != eng.options or cfg.warm != eng.warm:
             eng.set_options(cfg.options)
@@ -189,26 +218,48 @@ class CycleWorker:
         self.inputs.mapper.out_of_range = cfg.out_of_range
         self.inputs.gate.future_tol_ns = int(round(cfg.future_tolerance_s * 1e9))
 
-    def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False) -> None:
-        self.out.capacity.publish(
-            status_only_capacity(stamp_ns, status, text, frame_id=cfg.frame_id, directions=cfg.directions)
-        )
-        if self.out.wfs.get_subscription_count():
-            m = status_only_message(
-                stamp_ns,
-                status,
-                text,
-                frame_id=cfg.frame_id,
-                model=self.model_name,
-                coordinate_names=COORDINATES,
-                options=cfg.options,
-                directions=cfg.directions,
-                q=q,
+    def _templates(self, cfg: RuntimeConfig):
+        """Status-only answers of this configuration, built once: an answer without geometry is
+        a shallow copy with its own header, status and text (~0.1 ms less per superseded input,
+        which counts at 1 kHz)."""
+        if self._template_cfg is not cfg:
+            kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
+            cap = status_only_capacity(0, Status.SUPERSEDED, "", **kw)
+            full = status_only_message(
+                0, Status.SUPERSEDED, "", model=self.model_name, coordinate_names=COORDINATES, options=cfg.options, **kw
             )
-            self.out.wfs.publish(m)
+            self._template_cfg, self._template = cfg, (cap, full)
+        return self._template
+
+    def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False) -> None:
+        cap_t, full_t = self._templates(cfg)
+        header = Header(stamp=time_msg(stamp_ns), frame_id=cap_t.header.frame_id)
+        code = status_code(status)
+        cap = copy.copy(cap_t)  # shares the template's (never modified) arrays; own header
+        cap.header, cap.status, cap.status_text = header, code, str(text)
+        self.out.capacity.publish(cap)
+        if self.out.wfs.get_subscription_count():
+            if q is None:
+                full = copy.copy(full_t)
+                full.header, full.status, full.status_text = header, code, cap.status_text
+            else:
+                full = status_only_message(
+                    stamp_ns,
+                    status,
+                    text,
+                    frame_id=cfg.frame_id,
+                    model=self.model_name,
+                    coordinate_names=COORDINATES,
+                    options=cfg.options,
+                    directions=cfg.directions,
+                    q=q,
+                )
+            self.out.wfs.publish(full)
         if self.trace is not None and item is not None:
             t = time.time_ns()
-            self.trace.add(stamp_ns, status_code(status), 0, item.recv_clock_ns, self._t_start, 0, 0, 0, t, 0)
+            self.trace.add(
+                stamp_ns, status_code(status), 0, item.dds_ns, item.recv_clock_ns, self._t_start, 0, 0, 0, t, 0
+            )
         if clear_marker and self.out.marker.get_subscription_count():
             self.out.marker.publish(delete_marker(stamp_ns, frame_id=cfg.frame_id))
         lat = time.monotonic() - item.recv_mono if item is not None else None
@@ -313,6 +364,7 @@ class CycleWorker:
                     stamp,
                     cap.status,
                     1,
+                    item.dds_ns,
                     item.recv_clock_ns,
                     self._t_start,
                     w_c0,

@@ -101,6 +101,7 @@ __all__ = [
     "JointMapper",
     "StampGate",
     "LatestSlot",
+    "CopyFilter",
     "NodeStats",
     "parse_joint_map",
     "default_joint_map",
@@ -433,6 +434,15 @@ class LatestSlot:
             return [], None
         return items[:-1], items[-1]
 
+    def take_older(self):
+        """``(superseded, newest)``: every item but the newest, which stays in the slot
+        (``([], None)`` when it is empty)."""
+        with self._cv:
+            if not self._items:
+                return [], None
+            older, self._items = self._items[:-1], self._items[-1:]
+            return older, self._items[0]
+
     def close(self) -> None:
         with self._cv:
             self._closed = True
@@ -445,6 +455,35 @@ class LatestSlot:
     def __len__(self) -> int:
         with self._cv:
             return len(self._items)
+
+
+class CopyFilter:
+    """One DDS sample taken through two subscriptions of one topic (a reliable publisher reaches
+    the node's reliable and its best-effort subscription) is passed once: :meth:`seen` is True
+    for the second take.  A sample is known by the writer's source timestamp and publication
+    sequence number (rclpy's message info); without them nothing is filtered.  Remembers the
+    last ``memory`` samples taken once (a best-effort publisher's samples are only taken once)."""
+
+    def __init__(self, memory: int = 4096):
+        self._seen: set = set()
+        self._order: deque = deque()
+        self._memory = max(1, int(memory))
+        self.copies = 0
+
+    def seen(self, info: Any) -> bool:
+        try:
+            key = (int(info["source_timestamp"]), int(info["publication_sequence_number"]))
+        except (KeyError, TypeError, ValueError):
+            return False
+        if key in self._seen:
+            self._seen.discard(key)  # a sample has at most two takes
+            self.copies += 1
+            return True
+        self._seen.add(key)
+        self._order.append(key)
+        while len(self._order) > self._memory:
+            self._seen.discard(self._order.popleft())
+        return False
 
 
 class NodeStats:

@@ -4,9 +4,10 @@ Run ``wfs_node --ros-args --params-file config/wfs.yaml`` (after ``colcon build`
 ``ros2 run wfs_ros wfs_node ...``).  Each sensor_msgs/JointState on ``input_topic`` gets exactly
 one wfs_msgs/WrenchCapacity answer on ``~/capacity`` with its stamp, and one
 wfs_msgs/WrenchFeasibleSet (the full polytope) on ``~/wfs`` while someone subscribes there.  This module wires the
-parameters (:mod:`.params`) to the capacity engine, the worker thread (:mod:`.cycle`), the
+parameters (:mod:`.params`) to the capacity engine, the cycles (:mod:`.cycle`), the
 publishers, the ``~/max_force`` service (:mod:`.service`) and ``/diagnostics``
-(:mod:`.diagnostics`).  Interfaces, policies and the network setup: docs/node.md.
+(:mod:`.diagnostics`); :func:`spin` runs the callbacks and the cycles on one thread.
+Interfaces, QoS, policies and the network setup: docs/node.md.
 """
 
 from __future__ import annotations
@@ -15,13 +16,22 @@ import os
 import sys
 import time
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import (
+    ConditionReachedException,
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+    TimeoutException,
+)
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 from wfs_msgs.msg import WrenchCapacity, WrenchFeasibleSet
@@ -34,16 +44,25 @@ from . import params
 from .cycle import CycleWorker, Item, Outputs, StageTrace
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
-from .inputs import InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
+from .inputs import CopyFilter, InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
 from .params import StartupError
 from .service import answer_max_force
 
-#: CPython's GIL switch interval while the node runs (see :func:`main`)
-SWITCH_INTERVAL_S = 0.0005
+#: the QoS policies ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` may set
+QOS_OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY)
+#: rmw_fastrtps' publication mode variable (see :func:`main`)
+PUBLICATION_MODE_VAR = "RMW_FASTRTPS_PUBLICATION_MODE"
+#: keep-last depth of the ~/capacity and ~/wfs publishers: a slow cycle ends with a burst of
+#: superseded answers (input rate x cycle time), which a reliable reader must be able to get
+OUTPUT_DEPTH = 1000
 
 
 def _reliable(depth: int) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _overridable() -> QoSOverridingOptions:
+    return QoSOverridingOptions(policy_kinds=QOS_OVERRIDABLE)
 
 
 class WFSNode(Node):
@@ -79,13 +98,17 @@ class WFSNode(Node):
             free_engine = CapacityEngine(self.model, cfg.options.with_(constraints="none"), warm=cfg.warm)
 
         self.stats = NodeStats(window_s=5.0)
-        # a cycle may end with a burst of superseded answers (input rate x cycle time): deep history
-        # so a reliable subscriber gets every one of them
-        out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_capacity = self.create_publisher(WrenchCapacity, v["capacity_topic"], out_qos)
-        self.pub_wfs = self.create_publisher(WrenchFeasibleSet, v["output_topic"], out_qos)
-        self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10))
-        self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10))
+        # JIT and one cold cycle before any endpoint exists: the first answer is a normal cycle
+        self.warmup_s = self._warm_up(cfg, free_engine)
+        qo = _overridable
+        self.pub_capacity = self.create_publisher(
+            WrenchCapacity, v["capacity_topic"], _reliable(OUTPUT_DEPTH), qos_overriding_options=qo()
+        )
+        self.pub_wfs = self.create_publisher(
+            WrenchFeasibleSet, v["output_topic"], _reliable(OUTPUT_DEPTH), qos_overriding_options=qo()
+        )
+        self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10), qos_overriding_options=qo())
+        self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10), qos_overriding_options=qo())
         self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], _reliable(10))
         self.worker = CycleWorker(
             self.engine,
@@ -101,20 +124,88 @@ class WFSNode(Node):
             trace=StageTrace(str(v["stage_trace"])) if v["stage_trace"] else None,
         )
         self.diagnostics = Diagnostics(f"{node_name}: wrench feasible set", self.model_name, self.stats, self.rerun)
+        # the input: a reliable subscription (QoS overridable) and, while that one is reliable, a
+        # best-effort one for best-effort publishers; a reliable publisher reaches both, and the
+        # copy filter passes each of its messages once
+        self.copies = CopyFilter()
+        depth = int(v["qos_depth"])
         self.sub = self.create_subscription(
-            JointState, v["input_topic"], self._on_joint_state, _reliable(int(v["qos_depth"]))
+            JointState,
+            v["input_topic"],
+            self._on_joint_state,
+            _reliable(depth),
+            qos_overriding_options=qo(),
+            # a best-effort publisher does not match this one (rclpy would warn): the other takes it
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda _event: None),
         )
+        self.sub_best_effort = None
+        if self.sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+            be = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=self.sub.qos_profile.depth or depth,
+                reliability=ReliabilityPolicy.BEST_EFFORT,
+            )
+            self.sub_best_effort = self.create_subscription(JointState, v["input_topic"], self._on_joint_state, be)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.worker.start()
         o = cfg.options
         self.get_logger().info(
-            f"model {self.model_name} ({len(getattr(self.model, 'muscles', ()))} muscles, loaded in "
-            f"{time.perf_counter() - t0:.2f} s); constraints {o.constraints}, tol {o.tol} N, lp {o.lp}, "
-            f"warm {self.engine.warm}; input {self.sub.topic_name} -> {self.pub_capacity.topic_name}, "
-            f"{self.pub_wfs.topic_name}; rerun {rerun_mode}"
+            f"model {self.model_name} ({len(getattr(self.model, 'muscles', ()))} muscles); constraints "
+            f"{o.constraints}, tol {o.tol} N, lp {o.lp}, warm {self.engine.warm}; input {self.sub.topic_name} "
+            f"({self._qos_text(self.sub)}{' + best effort' if self.sub_best_effort else ''}) -> "
+            f"{self.pub_capacity.topic_name} ({self._qos_text(self.pub_capacity)}), {self.pub_wfs.topic_name}; "
+            f"rerun {rerun_mode}; ready {time.perf_counter() - t0:.2f} s after the start (warm-up "
+            f"{self.warmup_s:.2f} s: JIT and one cold cycle)"
         )
+
+    def take_inputs(self) -> int:
+        """Takes every message waiting in the input subscriptions' queues, each through the
+        subscription callback (the executor takes one per subscription per wait, ~0.3 ms of
+        Python each: too slow for 1 kHz input); returns how many."""
+        n = 0
+        for sub in (self.sub, self.sub_best_effort):
+            while sub is not None:
+                try:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception as exc:  # noqa: BLE001 - e.g. destroyed at shutdown
+                    self.get_logger().error(f"take: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
+                    break
+                if got is None:
+                    break
+                self._on_joint_state(*got)
+                n += 1
+        return n
+
+    @staticmethod
+    def _qos_text(entity) -> str:
+        q = entity.qos_profile
+        hist = f"keep last {q.depth}" if q.history == HistoryPolicy.KEEP_LAST else "keep all"
+        return f"{q.reliability.name.lower()}, {hist}"
+
+    def _warm_up(self, cfg: params.RuntimeConfig, free_engine) -> float:
+        """One cycle at the middle of the model's ranges through the engine(s) and the message
+        builders (numba loads or compiles the kernels, HiGHS and the caches start), then the warm
+        state is dropped: the first input starts cold as before, without the one-off costs."""
+        from .convert import capacity_message, wfs_message
+
+        t0 = time.perf_counter()
+        q = np.mean(np.asarray(self.model.ranges, float), axis=1)
+        for eng in (self.engine, free_engine):
+            if eng is None:
+                continue
+            try:
+                cyc = eng.compute(q)
+                if eng is self.engine:
+                    kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
+                    capacity_message(cyc, 1, jrf_direction=cfg.jrf_direction, **kw)
+                    wfs_message(cyc, 1, model=self.model_name, options=cfg.options, **kw)
+            except Exception as exc:  # noqa: BLE001 - the first input will say what is wrong
+                self.get_logger().warning(f"warm-up cycle failed: {type(exc).__name__}: {exc}")
+            eng.reset()
+            eng.last = None
+        return time.perf_counter() - t0
 
     def _load_model(self, v: dict):
         from .. import models
@@ -149,10 +240,14 @@ class WFSNode(Node):
         return self.worker.config
 
     # -- callbacks: each hands off or answers, none computes a polytope ------------------------------
-    def _on_joint_state(self, msg) -> None:
+    def _on_joint_state(self, msg, info) -> None:
+        """``info``: rclpy's message info (None when called directly)."""
         try:
+            if info is not None and self.copies.seen(info):
+                return  # the same message from a reliable publisher through the other subscription
             self.stats.on_receive()
-            self.worker.put(Item(msg, time.monotonic(), self.get_clock().now().nanoseconds))
+            dds = int(info.get("received_timestamp", 0)) if info is not None else 0
+            self.worker.put(Item(msg, time.monotonic(), self.get_clock().now().nanoseconds, dds))
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"joint state callback: {type(exc).__name__}: {exc}")
 
@@ -190,7 +285,7 @@ class WFSNode(Node):
         self.worker.cycle([], Item(msg, time.monotonic(), now))
 
     def close(self) -> None:
-        """Stop the worker, log the pending rerun cycle and flush the sink (idempotent)."""
+        """Close the cycles (stage trace), log the pending rerun cycle and flush the sink (idempotent)."""
         if self._closed:
             return
         self._closed = True
@@ -205,6 +300,44 @@ class WFSNode(Node):
             self.get_logger().error(f"rerun close: {exc}")
 
 
+def run_ready(executor, timeout: float | None, limit: int = 1000) -> int:
+    """Runs the callbacks that are ready (at most ``limit``), waiting up to ``timeout`` s (None:
+    no limit) for the first one; returns how many ran (0 on timeout or shutdown)."""
+    n = 0
+    while n < limit:
+        try:
+            handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=timeout)
+        except (TimeoutException, ShutdownException, ConditionReachedException):
+            return n
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        n += 1
+        timeout = 0.0
+    return n
+
+
+def spin(executor, node: WFSNode, idle_timeout: float = 0.1, stop=None) -> None:
+    """The node's loop, on the calling thread: the ready callbacks (inputs into the slot, the
+    service, the timer, parameters), then one cycle on the newest input; again.  The computation
+    and the ROS work never run at the same time, so no thread waits for the GIL; the inputs that
+    arrive during a cycle wait in the subscriptions' queues (``qos_depth``) and are all taken
+    right after it.  Returns when the context shuts down (or ``stop``, a threading.Event, is set)."""
+    worker = node.worker
+    while executor.context.ok() and not (stop is not None and stop.is_set()):
+        due = worker.due_in()
+        if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
+            run_ready(executor, idle_timeout if due is None else min(due, idle_timeout), limit=1)
+            node.take_inputs()
+            worker.answer_superseded()
+        else:
+            node.take_inputs()  # everything that arrived during the last cycle, at once
+            worker.answer_superseded()
+            run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
+            node.take_inputs()
+            worker.run_pending()
+
+
 def _error(text: str) -> None:
     print(f"wfs_node: error: {text}", file=sys.stderr, flush=True)
 
@@ -214,10 +347,10 @@ def main(argv=None) -> int:
     while loading the model."""
     argv = list(sys.argv if argv is None else argv)
     limit_blas_threads()
-    # The worker and the executor share the GIL.  CPython's default 5 ms switch interval gives the
-    # executor the GIL only ~200 times per second, too few for 1 kHz input: a short interval keeps
-    # the subscription drained (the DDS queue never overflows) at a small cost to the worker.
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    # rmw_fastrtps publishes synchronously by default: the send (~0.3-0.5 ms per answer to a
+    # reliable reader) would run on the node's one thread, between the cycles; asynchronous mode
+    # hands it to a Fast DDS thread (unless the user chose a mode)
+    os.environ.setdefault(PUBLICATION_MODE_VAR, "ASYNCHRONOUS")
     with loopback_profile(os.environ) as net_note:  # Fast DDS reads it when the participant is created
         try:
             rclpy.init(args=argv)
@@ -241,7 +374,7 @@ def main(argv=None) -> int:
     executor.add_node(node)
     rc = 0
     try:
-        executor.spin()
+        spin(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
