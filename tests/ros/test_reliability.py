@@ -130,7 +130,9 @@ class InProc:
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = WFSNode(context=self.ctx, parameter_overrides=[Parameter("tol", value=2.0)])
+        self.node = WFSNode(
+            context=self.ctx, parameter_overrides=[Parameter("tol", value=2.0), Parameter("time_budget", value=0.0)]
+        )
         out = self.node.worker.out
         out.wfs = _Captured(out.wfs, subscribed=True)  # the full answers are built for a subscriber only
         out.capacity = _Captured(out.capacity)
@@ -366,7 +368,11 @@ def test_runtime_parameters_refused_with_reason(inproc):
         "polygon": "bogus",
         "out_of_range": "ignore",
         "output_directions": [0.0, 0.0, 0.0],
-        "frame_id": "  ",
+        "thorax_pose": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0],
+        "pose_timeout": 0.0,
+        "base_frame": "base_link",
+        "thorax_pose_topic": "pose",
+        "side": "left",
         "model": "/tmp/other.osim",
         "qos_depth": 5,
         "input_topic": "/other",
@@ -632,7 +638,7 @@ class Checker(SpinningNode):
         self.sub = self.node.create_subscription(W, "/wfs_node/wfs", self._on, qos)
         self.sub_cap = self.node.create_subscription(WrenchCapacity, "/wfs_node/capacity", self._on_cap, qos)
         self.sub_diag = self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.pub = self.node.create_publisher(JointState, "/human/joint_states", qos)
+        self.pub = self.node.create_publisher(JointState, "/joint_states", qos)
         self.start()
 
     def _on(self, m):
@@ -686,7 +692,7 @@ class Checker(SpinningNode):
 def _start(domain, tmp, *extra):
     log = open(tmp / f"node_{domain}.log", "w")
     return subprocess.Popen(
-        _node_cmd("-p", "tol:=2.0", "-p", "diagnostics_period:=0.25", *extra),
+        _node_cmd("-p", "tol:=2.0", "-p", "diagnostics_period:=0.25", "-p", "time_budget:=0.0", *extra),
         env=_env(domain, tmp),
         cwd=str(REPO),
         stdout=log,
