@@ -331,7 +331,8 @@ def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_
     # the core on the postures the node computed, same order, warm, back to back, in this process
     idx = np.searchsorted(offs[:sent], T["stamp"][comp] - t0_stamp)
     idx = np.clip(idx, 0, len(Q) - 1)
-    core = core_on(Q[idx])
+    opts = node_options(args.node_arg)
+    core = core_on(Q[idx], opts)
     node_ct = (T["c1"] - T["c0"])[comp] * 1e-9
     ratio = node_ct / np.maximum(core["total_s"], 1e-6)
     sizes = cap[:, 3]
@@ -379,19 +380,38 @@ def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_
             "p50s": pct(node_ct, 50) / pct(core["total_s"], 50),
             "p99s": pct(node_ct, 99) / pct(core["total_s"], 99),
         },
+        "core_options": {
+            "tol": opts.tol,
+            "constraints": opts.constraints,
+            "time_budget": getattr(opts, "time_budget", 0.0),
+        },
         "node_log": str(log_path),
     }
     return out
 
 
-def core_on(Q) -> dict:
+def node_options(node_args):
+    """The WFSOptions the node runs with: config/wfs.yaml, then the ``--node-arg`` overrides."""
+    import yaml
+
+    from wfs_ros.ros import params
+
+    v = {p.name: p.default for p in params.PARAMETERS}
+    v.update(yaml.safe_load((REPO / "config" / "wfs.yaml").read_text())["/**"]["ros__parameters"])
+    for a in node_args:
+        name, raw = a.split(":=", 1)
+        if name in v:
+            v[name] = yaml.safe_load(raw)
+    return params.build_runtime_config(v).options
+
+
+def core_on(Q, options) -> dict:
     from wfs_ros import limit_blas_threads
     from wfs_ros.core.engine import CapacityEngine
-    from wfs_ros.core.problem import WFSOptions
     from wfs_ros.models import load_model
 
     limit_blas_threads()
-    eng = CapacityEngine(load_model("myoarm"), WFSOptions(), warm=True)
+    eng = CapacityEngine(load_model("myoarm"), options, warm=True)
     eng.compute(Q[0])  # JIT and one cold cycle, as the node does before answering
     eng.reset()
     tot = np.zeros(len(Q))
