@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-INPUT_TOPIC = "/human/joint_states"
+INPUT_TOPIC = "/joint_states"  # the node's relative input topic (config/wfs.yaml), root namespace
 CAPACITY_TOPIC = "/wfs_node/capacity"
 WFS_TOPIC = "/wfs_node/wfs"
 GEOMETRY = (0, 1, 5)  # STATUS_OK, STATUS_ITERATION_CAP, STATUS_INPUT_CLAMPED
