@@ -79,7 +79,7 @@ def _stamp(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-def _wrench(stamp_ns: int, force, frame: str = "wfs_model_world"):
+def _wrench(stamp_ns: int, force, frame: str = "wfs_node/thorax"):
     from geometry_msgs.msg import WrenchStamped
 
     w = WrenchStamped()
@@ -104,7 +104,7 @@ class Checker(SpinningNode):
         self.assist: dict[int, list] = {}
         self.sub_cap = self.node.create_subscription(WrenchCapacity, "/wfs_node/capacity", self._on_cap, qos)
         self.sub_assist = self.node.create_subscription(WrenchStamped, "/wfs_assist/assistance", self._on_assist, qos)
-        self.pub_js = self.node.create_publisher(JointState, "/human/joint_states", qos)
+        self.pub_js = self.node.create_publisher(JointState, "/joint_states", qos)
         self.pub_required = self.node.create_publisher(WrenchStamped, REQUIRED, qos)
         self.ft_sensor = self.node.create_publisher(WrenchStamped, FT, qos)
         self.stamp = time.time_ns() - 5 * 1_000_000_000

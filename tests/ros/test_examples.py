@@ -83,7 +83,7 @@ def test_capacity_consumer_runs(tmp_path):
         lambda m: answers.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m),
         qos,
     )
-    pub_js = chk.node.create_publisher(JointState, "/human/joint_states", qos)
+    pub_js = chk.node.create_publisher(JointState, "/joint_states", qos)
     pub_ft = chk.node.create_publisher(WrenchStamped, FT, qos)
     chk.start()
     q = np.radians(PAPER_POSTURES_DEG["posture1"])
@@ -104,7 +104,7 @@ def test_capacity_consumer_runs(tmp_path):
             stamp += 10_000_000
             w = WrenchStamped()
             w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp, 10**9)
-            w.header.frame_id = "wfs_model_world"
+            w.header.frame_id = "wfs_node/thorax"
             w.wrench.force.z = 10.0 + k
             pub_ft.publish(w)
             js = JointState()
