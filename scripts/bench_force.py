@@ -64,7 +64,7 @@ def main() -> int:
     analyzers = {name: ForceAnalyzer() for name in FRACS}
     highs = HighsLeastNorm()
     buf = WrenchBuffer("/bench")
-    frames = {"wfs_model_world": np.eye(3)}
+    frames = {"wfs_node/thorax": np.eye(3)}
     t_compute: list[float] = []
     t_match: list[float] = []
     t_an: dict[str, list[float]] = {k: [] for k in FRACS}
@@ -77,7 +77,7 @@ def main() -> int:
     for k, q in enumerate(Q):
         stamp = stamp0 + k * 10_000_000
         for j in range(10):  # a 1 kHz sensor between two joint states
-            buf.put(stamp - 9_000_000 + j * 1_000_000, "wfs_model_world", (1.0, 0.0, 0.0), stamp)
+            buf.put(stamp - 9_000_000 + j * 1_000_000, "wfs_node/thorax", (1.0, 0.0, 0.0), stamp)
         t0 = time.perf_counter()
         cyc = eng.compute(q)
         t1 = time.perf_counter()

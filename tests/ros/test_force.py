@@ -6,7 +6,9 @@
   bound and GH row: checked here too);
 * twice the capacity: utilization >= 1.9, a negative margin, NaN tension fields and the reason;
 * no wrench, a NaN wrench, a wrench from the future, an unknown frame_id: NaN fields and the
-  reason; the status codes are the capacity's.
+  reason; the status codes are the capacity's;
+* with a robot base frame (thorax turned 90 deg about z in it), a wrench in the base frame and one
+  in the thorax frame give the same analysis, ``applied_force`` in the base frame.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from tests.helpers import domain_ids
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"
-(DOMAIN,) = domain_ids(1, 87, "WFS_TEST_FORCE_DOMAIN_ID")
+DOMAIN, BASE_DOMAIN = domain_ids(2, 87, "WFS_TEST_FORCE_DOMAIN_ID")
 TOL = 2.0
 TIMEOUT = 60.0
 WRENCH_TOPIC = "/ft_sensor/wrench"
@@ -38,6 +40,7 @@ try:
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
+from wfs_ros.capacity import capacity_along  # noqa: E402
 from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, PAPER_POSTURES_DEG, Status  # noqa: E402
 from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
 
@@ -48,17 +51,18 @@ FRONT = np.asarray(NAMED_DIRECTIONS["front"], float)
 FIELDS = ("utilization", "force_margin", "gh_ellipse_measure_at_force", "gh_compression_at_force", "max_activation")
 
 
-def _env() -> dict:
+def _env(domain: int = DOMAIN) -> dict:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return env
 
 
-def start_node(log_path: Path, *extra: str) -> subprocess.Popen:
+def start_node(log_path: Path, *extra: str, domain: int = DOMAIN) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "wfs_ros.ros.node", "--ros-args", "--params-file", str(CONFIG)]
     cmd += ["-p", f"tol:={TOL}", "-p", f"hand_wrench_topic:={WRENCH_TOPIC}", *extra]
-    return subprocess.Popen(cmd, env=_env(), stdout=open(log_path, "w"), stderr=subprocess.STDOUT, cwd=str(REPO))
+    out = open(log_path, "w")
+    return subprocess.Popen(cmd, env=_env(domain), stdout=out, stderr=subprocess.STDOUT, cwd=str(REPO))
 
 
 def stop(proc: subprocess.Popen) -> int:
@@ -244,3 +248,49 @@ def test_bad_wrenches_give_nan_and_the_reason(session, force, frame, stamp_offse
     assert proc.poll() is None
     if stamp_offset_s:  # the future joint state re-bases the gate; later stamps are accepted again
         chk.stamp = time.time_ns()
+
+
+BASE = "base_link"
+RZ = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # the thorax turned 90 deg about z
+
+
+@pytest.fixture(scope="module")
+def base_session(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("force_base")
+    log = tmp / "node.log"
+    h = math.sqrt(0.5)
+    pose = f"[0.1,0.2,0.3,0.0,0.0,{h!r},{h!r}]"
+    proc = start_node(log, "-p", f"base_frame:={BASE}", "-p", f"thorax_pose:={pose}", domain=BASE_DOMAIN)
+    chk = Sensor(BASE_DOMAIN)
+    try:
+        wait_until(chk.matched, TIMEOUT, "node endpoints", proc)
+        yield chk, proc
+    finally:
+        rc = stop(proc)
+        chk.close()
+        assert rc == 0, log.read_text()
+
+
+def test_wrench_in_the_base_frame(session, base_session):
+    thorax_chk, thorax_proc = session
+    chk, proc = base_session
+    first = thorax_chk.ask(thorax_proc, None)
+    cap = first.named_capacities[list(first.named_directions).index("front")]
+    F = 0.2 * cap * FRONT  # thorax frame
+    ref = thorax_chk.ask(thorax_proc, F)
+    assert ref.force_status_text == "ok", ref.force_status_text
+    for force, frame in ((RZ @ F, BASE), (F, FRAME)):
+        a = chk.ask(proc, force, frame)
+        assert a.header.frame_id == BASE
+        assert a.force_status_text == "ok", a.force_status_text
+        assert np.allclose(a.applied_force, RZ @ F, atol=1e-9)  # in the output (base) frame
+        # against the answer's own polytope (in the base frame): the two nodes' polytopes agree
+        # only to their ICHM tolerance
+        assert a.utilization == pytest.approx(np.linalg.norm(F) / capacity_along(a, RZ @ F), rel=1e-6)
+        assert a.force_margin > 0.0
+        # the minimum-effort tensions do not depend on the polytope: the thorax node's values
+        assert a.max_activation == pytest.approx(ref.max_activation, rel=1e-3)
+        assert np.allclose(a.gh_jrf_at_force, ref.gh_jrf_at_force, rtol=1e-3, atol=1e-2)  # glenoid frame
+    a = chk.ask(proc, RZ @ F, "camera")
+    assert _nan_force_fields(a)
+    assert f"frame_id 'camera' is not a known frame ('{FRAME}', '{BASE}')" in a.force_status_text

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,7 @@ class Cycle:
     capacities: np.ndarray  # along the configured directions, N
     named: dict[str, float]
     timings: dict[str, float] = field(default_factory=dict)  # s: matrices, constraints, ichm, capacities, total
+    force: Any = None  # the measured hand force's ForceAnalysis (core.force_analysis), set by the node
 
 
 class CapacityEngine:

@@ -23,7 +23,6 @@ the analysis of the wrench nearest in time to its joint state (:mod:`.wrench`,
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import threading
 import time
@@ -362,8 +361,9 @@ class CycleWorker:
                 if ok:
                     self.latest = (stamp, cyc, frame)
             clamped = d.status == Status.INPUT_CLAMPED
-            out = express(cyc, frame)  # everything the answers carry, in the output frame
             force, force_text = self._force(stamp, cfg, res, frame) if ok else (None, self._no_force_text())
+            cyc.force = force  # thorax frame; express() gives its applied force in the output frame
+            out = express(cyc, frame)  # everything the answers carry, in the output frame
             cap = capacity_message(
                 out,
                 stamp,
@@ -372,7 +372,7 @@ class CycleWorker:
                 jrf_direction=cfg.jrf_direction,
                 clamped=clamped,
                 note=d.reason,
-                force=force,
+                force=out.force,
                 force_text=force_text,
             )
             full = None
@@ -432,25 +432,22 @@ class CycleWorker:
                     pass
 
     def _force(self, stamp: int, cfg: RuntimeConfig, res, frame: OutputFrame):
-        """``(ForceAnalysis or None, reason)`` of the hand wrench matched to this cycle's joint state.
-        The wrench may be in the thorax frame or in ``base_frame`` (rotated into the thorax frame with
-        this cycle's thorax pose); the analysis runs in the thorax frame and its ``applied_force`` is
-        given in the output frame."""
+        """``(ForceAnalysis or None, reason)`` of the hand wrench matched to this cycle's joint state,
+        in the thorax frame: a wrench in the thorax frame is used as is, one in ``base_frame`` is
+        rotated by this joint state's thorax pose."""
         if self.wrenches is None or self.analyzer is None:
             return None, ""
         t0 = time.perf_counter()
         try:
             frames = {cfg.thorax_frame_id or cfg.frame_id: np.eye(3)}
-            if frame.thorax is not None:
-                frames[frame.frame_id] = frame.thorax.R.T  # base_frame -> thorax frame
+            if cfg.base_frame and frame.thorax is not None:
+                frames[cfg.base_frame] = frame.thorax.R.T  # F_thorax = R^T F_base
             match = self.wrenches.match(stamp, cfg.wrench_tolerance_s, frames, cfg.future_tolerance_s)
             if not match.ok:
                 self.stats.count("force_not_matched")
                 return None, match.reason
             fa = self.analyzer.analyse(res, match.force)
             self.stats.count(f"force_{fa.status}")
-            if frame.thorax is not None:
-                fa = dataclasses.replace(fa, applied_force=frame.from_model(fa.applied_force))
             return fa, ""
         except Exception as exc:  # noqa: BLE001 - NaN force fields with the reason, never a lost answer
             self.analyzer.reset()

@@ -17,7 +17,8 @@
   frame-independent stays: plane offsets and supports (forces are free vectors), capacities (the
   engine computes them along the output directions taken into the thorax frame,
   :meth:`OutputFrame.to_model`), the named capacities (the subject's directions), muscle tensions and
-  the glenoid-frame JRF.
+  the glenoid-frame JRF.  The measured hand force's analysis (``Cycle.force``) has its
+  ``applied_force`` rotated; utilization, margin and its GH quantities are frame-independent.
 """
 
 from __future__ import annotations
@@ -92,7 +93,10 @@ def express(cyc: Cycle, frame: OutputFrame) -> Cycle:
         skeleton=dict(zip(names, points[2:], strict=True)),
         weight_distal=T.rotate(st.weight_distal),
     )
-    return dataclasses.replace(cyc, result=result, state=state)
+    force = cyc.force
+    if force is not None:  # the measured force in the output frame; its GH quantities are frame-free
+        force = dataclasses.replace(force, applied_force=T.rotate(force.applied_force))
+    return dataclasses.replace(cyc, result=result, state=state, force=force)
 
 
 class PoseBuffer:

@@ -116,14 +116,14 @@ class WFSNode(Node):
         self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10), qos_overriding_options=qo())
         self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10), qos_overriding_options=qo())
         self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], _reliable(10))
+        wrench_topic = str(v["hand_wrench_topic"]).strip()
+        self.wrenches = WrenchBuffer(self.resolve_topic_name(wrench_topic)) if wrench_topic else None
         self.poses = self.sub_pose = None
         if v["thorax_pose_topic"]:
             self.poses = PoseBuffer(cfg.base_frame, self.resolve_topic_name(str(v["thorax_pose_topic"])))
             # best effort: matches reliable and best-effort (motion capture) publishers alike
             pose_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
             self.sub_pose = self.create_subscription(PoseStamped, v["thorax_pose_topic"], self._on_pose, pose_qos)
-        wrench_topic = str(v["hand_wrench_topic"]).strip()
-        self.wrenches = WrenchBuffer(wrench_topic) if wrench_topic else None
         self.worker = CycleWorker(
             self.engine,
             InputPipeline(self.mapper, gate),
