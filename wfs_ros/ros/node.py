@@ -205,6 +205,24 @@ class WFSNode(Node):
                 n += 1
         return n
 
+    def take_wrenches(self, limit: int = 1000) -> int:
+        """Takes every hand wrench waiting in its subscription's queue into the buffer (as
+        :meth:`take_inputs`, without the executor's per-callback cost); returns how many.  Called
+        right before a cycle, so the wrench stamped like its joint state is there when it arrived."""
+        sub, n = self.sub_wrench, 0
+        while sub is not None and n < limit:
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception as exc:  # noqa: BLE001 - e.g. destroyed at shutdown
+                self.get_logger().error(f"take: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
+                break
+            if got is None:
+                break
+            self._on_wrench(got[0])
+            n += 1
+        return n
+
     @staticmethod
     def _qos_text(entity) -> str:
         q = entity.qos_profile
@@ -381,12 +399,14 @@ def spin(executor, node: WFSNode, idle_timeout: float = 0.1, stop=None) -> None:
         if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
             run_ready(executor, idle_timeout if due is None else min(due, idle_timeout), limit=1)
             node.take_inputs()
+            node.take_wrenches()
             worker.answer_superseded()
         else:
             node.take_inputs()  # everything that arrived during the last cycle, at once
             worker.answer_superseded()
             run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
             node.take_inputs()
+            node.take_wrenches()
             worker.run_pending()
 
 
