@@ -20,6 +20,7 @@
     model: myoarm              # 'myoarm' (embedded MuJoCo MyoArm) or a path to an OpenSim .osim file
     side: right                # right | left: the left arm is the right model mirrored through the
                                #   thorax's sagittal plane (y -> -y), joint names '<coordinate>_l'
+    model_surrogate: false     # true: the .osim model's fitted surrogate (real time; cached, built on first use)
     forces: constant           # muscle force model: constant | hill
     hand_body: ""              # '' = the model's default hand body
     # hand_point: [0.0, 0.0, 0.0]   # m, in hand_body (or the model's hand reference body);
@@ -56,6 +57,11 @@
     # duplicate stamp not answered twice; while a cycle runs only the newest input is kept
     # (the others are answered "superseded"): no backlog.
     future_stamp_tolerance: 1.0        # s; stamps further ahead of the node clock are processed, reported
+    # the measured hand force: geometry_msgs/WrenchStamped of the force the hand applies, frame_id = the
+    # thorax frame (frame_id below) or base_frame; each answer then carries applied_force, utilization, force_margin and the GH load and
+    # activation of the minimum-effort muscle tensions for the wrench nearest in time to its joint state
+    hand_wrench_topic: ""              # [startup] '' = off
+    hand_wrench_tolerance: 0.02        # s, largest |wrench stamp - joint state stamp| matched
 
     # ---- outputs --------------------------------------------------------------------------
     frame_id: ""                       # id of the thorax (model world) frame, the outputs' frame_id without a
@@ -77,6 +83,7 @@
     service_name: ~/max_force          # [startup] wfs_msgs/srv/MaxForce
     diagnostics_period: 1.0            # [startup] s
     max_rate: 0.0                      # [startup] Hz, at most this many computed cycles per second (0 = no cap); inputs in between are answered superseded
+    stage_trace: ""                    # [startup] benchmarks: .npz of every answer's stage times, written at the stop
 
     # ---- rerun [startup] -------------------------------------------------------------------
     # off | file:PATH.rrd | spawn (local viewer) | serve (gRPC server; rerun binds it to ALL

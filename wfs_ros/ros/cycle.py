@@ -1,48 +1,88 @@
-"""The node's worker thread: every input stamp gets exactly one answer.
+"""The node's cycles: every input stamp gets exactly one answer.
 
-The subscription callback only puts the message into a newest-only slot.  The worker takes
-everything stored since its last cycle: all but the newest are answered at once as
-superseded (no geometry); the newest goes through the input layer (:mod:`.inputs`), is
-computed by the capacity engine and answered.  A failed cycle drops the warm-start state and
-replaces the LP backend.  With a ``base_frame``, each computed input first gets its thorax pose
-(:mod:`.frames`: fixed, or the newest streamed one at or before its stamp; a stale or invalid pose
-is answered with its status, not computed) and the answer is built from the cycle expressed in
-that frame (:func:`.frames.express`).  Every model and engine call happens on this thread: with
+The subscription callback only puts the message into a newest-only slot.  The node's spin loop
+(:func:`wfs_ros.ros.node.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
+on the same thread: it takes everything stored since the last cycle, answers all but the newest
+at once as superseded (no geometry), and the newest goes through the input layer
+(:mod:`.inputs`), is computed by the capacity engine and answered.  One Python thread does the
+ROS work and the computation in turn, so the two never compete for the GIL (a second thread
+made every cycle wait for it: the numba kernels and HiGHS release the GIL and had to win it
+back each time).  A failed cycle drops the warm-start state and replaces the LP backend.  With
+a ``base_frame``, each computed input first gets its thorax pose (:mod:`.frames`: fixed, or the
+newest streamed one at or before its stamp; a stale or invalid pose is answered with its status,
+not computed) and the answer is built from the cycle expressed in that frame
+(:func:`.frames.express`).  Every model and engine call happens on this thread: with
 ``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
-answer is published, and only the finished result goes to the rerun sink.
+answer is published, and only the finished result goes to the rerun sink (its own thread).
+
+With a hand wrench buffer (parameter ``hand_wrench_topic``), each computed answer also carries
+the analysis of the wrench nearest in time to its joint state (:mod:`.wrench`,
+:mod:`wfs_ros.core.force_analysis`), on this thread, before the answer is published.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+from std_msgs.msg import Header
+
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
+from ..core.force_analysis import ForceAnalyzer
 from ..sinks.rerun_sink import CycleInfo
 from .convert import (
     capacity_message,
     delete_marker,
     jrf_vector,
     polytope_marker,
+    status_code,
     status_only_capacity,
     status_only_message,
+    time_msg,
     wfs_message,
 )
 from .frames import OutputFrame, PoseBuffer, express, resolve
 from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
 from .params import RuntimeConfig
+from .wrench import WrenchBuffer
 
 
 @dataclass
 class Item:
-    """One received message with its receive times (monotonic s, node clock ns)."""
+    """One received message with its receive times (monotonic s, node clock ns at the callback;
+    ``dds_ns``: when DDS received it, wall clock ns from the message info, 0 if unknown)."""
 
     msg: Any
     recv_mono: float
     recv_clock_ns: int
+    dds_ns: int = 0
+
+
+class StageTrace:
+    """Per-answer stage times for benchmarks (``stage_trace`` parameter): one row per answer,
+    wall-clock ``time.time_ns()`` values (the node clock is the system clock), saved as ``.npz``
+    by :meth:`save`.  Columns :data:`COLUMNS`; 0 where a stage did not happen (not computed)."""
+
+    COLUMNS = ("stamp", "status", "computed", "dds", "recv", "start", "c0", "c1", "built", "published", "lps")
+
+    def __init__(self, path: str, capacity: int = 1 << 18):
+        self.path = str(path)
+        self.rows = np.zeros((capacity, len(self.COLUMNS)), dtype=np.int64)
+        self.n = 0
+
+    def add(self, *row: int) -> None:
+        if self.n < len(self.rows):
+            self.rows[self.n] = row
+            self.n += 1
+
+    def save(self) -> None:
+        np.savez(self.path, rows=self.rows[: self.n], columns=np.array(self.COLUMNS))
 
 
 @dataclass
@@ -64,7 +104,8 @@ def stamp_of(item: Item) -> int | None:
 
 
 class CycleWorker:
-    """Owns the cycle loop; ``engine`` (and ``free_engine``) are used on its thread only."""
+    """The cycles; ``engine`` (and ``free_engine``) are used by :meth:`run_pending` /
+    :meth:`cycle` only, on the thread that runs them."""
 
     def __init__(
         self,
@@ -79,9 +120,15 @@ class CycleWorker:
         max_rate: float = 0.0,
         free_engine=None,
         rerun=None,
+        trace: StageTrace | None = None,
         poses: PoseBuffer | None = None,
+        wrenches: WrenchBuffer | None = None,
     ):
         self.engine, self.free_engine, self.rerun = engine, free_engine, rerun
+        self.wrenches = wrenches  # None: the hand force analysis is off
+        self.analyzer = ForceAnalyzer() if wrenches is not None else None
+        self.trace = trace
+        self._t_start = 0  # time.time_ns() at the start of the current cycle (for the trace)
         self.inputs, self.stats, self.out, self.log = inputs, stats, outputs, logger
         self.model_name = model_name
         self.poses = poses  # the streamed thorax poses (None: fixed pose or no base frame)
@@ -92,18 +139,18 @@ class CycleWorker:
         # service answers at
         self.latest: tuple[int, Any, OutputFrame] | None = None
         self._min_period = 1.0 / max_rate if max_rate > 0 else 0.0
-        self._last_cycle = 0.0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="wfs_worker", daemon=True)
+        self._last_cycle = -math.inf
+        self._template_cfg: RuntimeConfig | None = None
+        self._template: tuple = ()
 
-    # -- configuration and state shared with the executor thread
+    # -- configuration and state shared with the callbacks
     @property
     def config(self) -> RuntimeConfig:
         with self._lock:
             return self._config
 
     def set_config(self, cfg: RuntimeConfig) -> None:
-        """Applied by the worker before its next cycle."""
+        """Applied before the next cycle."""
         with self._lock:
             self._config = cfg
 
@@ -112,47 +159,69 @@ class CycleWorker:
         with self._lock:
             return self.latest, self._config
 
-    # -- thread
-    def start(self) -> None:
-        self._thread.start()
-
-    def close(self, timeout: float = 10.0) -> None:
-        self._stop.set()
-        self.slot.close()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-
+    # -- hand-off and the cycle loop's step
     def put(self, item: Item) -> None:
         self.slot.put(item)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                wait = self._last_cycle + self._min_period - time.monotonic()
-                if wait > 0 and self._stop.wait(wait):  # max_rate: newer inputs supersede meanwhile
-                    break
-                superseded, latest = self.slot.take(timeout=0.2)
-                if latest is None:
-                    continue
-                self._last_cycle = time.monotonic()
-                self.cycle(superseded, latest)
-            except Exception as exc:  # noqa: BLE001 - the worker never dies
-                self.log.error(f"worker: {type(exc).__name__}: {exc}")
+    def due_in(self) -> float | None:
+        """Seconds until the next cycle may run (<= 0: now), None when no input is waiting."""
+        if not len(self.slot):
+            return None
+        return self._last_cycle + self._min_period - time.monotonic()
 
-    # -- one cycle
-    def cycle(self, superseded: list, latest: Item) -> None:
-        cfg = self.config
-        self.apply_config(cfg)
-        newer = stamp_of(latest)
-        for item in superseded:
+    def run_pending(self) -> bool:
+        """One cycle on the inputs stored since the last one, if any and ``max_rate`` allows it
+        (the inputs arriving meanwhile supersede them); never raises."""
+        try:
+            due = self.due_in()
+            if due is None or due > 0:
+                return False
+            superseded, latest = self.slot.take(timeout=0)
+            if latest is None:
+                return False
+            self._last_cycle = time.monotonic()
+            self.cycle(superseded, latest)
+            return True
+        except Exception as exc:  # noqa: BLE001 - the loop never dies
+            self.log.error(f"cycle: {type(exc).__name__}: {exc}")
+            return False
+
+    def answer_superseded(self) -> int:
+        """Answers every waiting input but the newest as superseded, now (not with the next
+        cycle): the answers leave at the pace the inputs came, not as one burst after a wait
+        (``max_rate``) or a slow cycle.  Returns how many."""
+        try:
+            older, newest = self.slot.take_older()
+            if older:
+                self._answer_superseded(older, stamp_of(newest), self.config)
+            return len(older)
+        except Exception as exc:  # noqa: BLE001 - the loop never dies
+            self.log.error(f"superseded answers: {type(exc).__name__}: {exc}")
+            return 0
+
+    def _answer_superseded(self, items: list, newer, cfg: RuntimeConfig) -> None:
+        for item in items:
             try:
                 self._not_computed(self.inputs.supersede(stamp_of(item), item.recv_clock_ns, newer), cfg, item)
             except Exception as exc:  # noqa: BLE001
                 self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
+
+    def close(self) -> None:
+        """After the last cycle: writes the stage trace (``stage_trace``)."""
+        self.slot.close()
+        if self.trace is not None:
+            self.trace.save()
+
+    # -- one cycle
+    def cycle(self, superseded: list, latest: Item) -> None:
+        self._t_start = time.time_ns()
+        cfg = self.config
+        self.apply_config(cfg)
+        self._answer_superseded(superseded, stamp_of(latest), cfg)
         self._process(latest, cfg)
 
     def apply_config(self, cfg: RuntimeConfig) -> None:
-        """Worker thread, between cycles."""
+        """Between cycles."""
         eng = self.engine
         if cfg.options != eng.options or cfg.warm != eng.warm:
             eng.set_options(cfg.options)
@@ -165,23 +234,51 @@ class CycleWorker:
         self.inputs.mapper.out_of_range = cfg.out_of_range
         self.inputs.gate.future_tol_ns = int(round(cfg.future_tolerance_s * 1e9))
 
-    def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False) -> None:
-        self.out.capacity.publish(
-            status_only_capacity(stamp_ns, status, text, frame_id=cfg.frame_id, directions=cfg.directions)
-        )
-        if self.out.wfs.get_subscription_count():
-            m = status_only_message(
-                stamp_ns,
-                status,
-                text,
-                frame_id=cfg.frame_id,
-                model=self.model_name,
-                coordinate_names=COORDINATES,
-                options=cfg.options,
-                directions=cfg.directions,
-                q=q,
+    def _no_force_text(self) -> str:
+        return "" if self.wrenches is None else "not analysed: the answer has no capacity"
+
+    def _templates(self, cfg: RuntimeConfig):
+        """Status-only answers of this configuration, built once: an answer without geometry is
+        a shallow copy with its own header, status and text (~0.1 ms less per superseded input,
+        which counts at 1 kHz)."""
+        if self._template_cfg is not cfg:
+            kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
+            cap = status_only_capacity(0, Status.SUPERSEDED, "", force_text=self._no_force_text(), **kw)
+            full = status_only_message(
+                0, Status.SUPERSEDED, "", model=self.model_name, coordinate_names=COORDINATES, options=cfg.options, **kw
             )
-            self.out.wfs.publish(m)
+            self._template_cfg, self._template = cfg, (cap, full)
+        return self._template
+
+    def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False) -> None:
+        cap_t, full_t = self._templates(cfg)
+        header = Header(stamp=time_msg(stamp_ns), frame_id=cap_t.header.frame_id)
+        code = status_code(status)
+        cap = copy.copy(cap_t)  # shares the template's (never modified) arrays; own header
+        cap.header, cap.status, cap.status_text = header, code, str(text)
+        self.out.capacity.publish(cap)
+        if self.out.wfs.get_subscription_count():
+            if q is None:
+                full = copy.copy(full_t)
+                full.header, full.status, full.status_text = header, code, cap.status_text
+            else:
+                full = status_only_message(
+                    stamp_ns,
+                    status,
+                    text,
+                    frame_id=cfg.frame_id,
+                    model=self.model_name,
+                    coordinate_names=COORDINATES,
+                    options=cfg.options,
+                    directions=cfg.directions,
+                    q=q,
+                )
+            self.out.wfs.publish(full)
+        if self.trace is not None and item is not None:
+            t = time.time_ns()
+            self.trace.add(
+                stamp_ns, status_code(status), 0, item.dds_ns, item.recv_clock_ns, self._t_start, 0, 0, 0, t, 0
+            )
         if clear_marker and self.out.marker.get_subscription_count():
             self.out.marker.publish(delete_marker(stamp_ns, frame_id=cfg.frame_id))
         lat = time.monotonic() - item.recv_mono if item is not None else None
@@ -236,6 +333,7 @@ class CycleWorker:
                 return
             self.engine.directions = frame.to_model(cfg.directions)
             t_c0 = time.perf_counter()
+            w_c0 = time.time_ns()
             try:
                 cyc = self.engine.compute(d.q)
             except Exception as exc:  # noqa: BLE001 - solver / model fault: status, then a cold restart
@@ -246,6 +344,7 @@ class CycleWorker:
                 self.log.error(text, throttle_duration_sec=5.0)
                 return
             t_c1 = time.perf_counter()
+            w_c1 = time.time_ns()
             res = cyc.result
             problem = check_result(res) if res.ok else ""
             if problem:  # the core claimed a polytope that is not one: never published as such
@@ -262,6 +361,8 @@ class CycleWorker:
                 if ok:
                     self.latest = (stamp, cyc, frame)
             clamped = d.status == Status.INPUT_CLAMPED
+            force, force_text = self._force(stamp, cfg, res, frame) if ok else (None, self._no_force_text())
+            cyc.force = force  # thorax frame; express() gives its applied force in the output frame
             out = express(cyc, frame)  # everything the answers carry, in the output frame
             cap = capacity_message(
                 out,
@@ -271,6 +372,8 @@ class CycleWorker:
                 jrf_direction=cfg.jrf_direction,
                 clamped=clamped,
                 note=d.reason,
+                force=out.force,
+                force_text=force_text,
             )
             full = None
             if self.out.wfs.get_subscription_count():
@@ -285,8 +388,23 @@ class CycleWorker:
                     note=d.reason,
                 )
             t_m = time.perf_counter()
+            w_m = time.time_ns()
             self.out.capacity.publish(cap)
             answered = True
+            if self.trace is not None:
+                self.trace.add(
+                    stamp,
+                    cap.status,
+                    1,
+                    item.dds_ns,
+                    item.recv_clock_ns,
+                    self._t_start,
+                    w_c0,
+                    w_c1,
+                    w_m,
+                    time.time_ns(),
+                    int(res.lp_count),
+                )
             if full is not None:
                 self.out.wfs.publish(full)
             t_p = time.perf_counter()
@@ -312,6 +430,31 @@ class CycleWorker:
                     self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
                 except Exception:  # noqa: BLE001
                     pass
+
+    def _force(self, stamp: int, cfg: RuntimeConfig, res, frame: OutputFrame):
+        """``(ForceAnalysis or None, reason)`` of the hand wrench matched to this cycle's joint state,
+        in the thorax frame: a wrench in the thorax frame is used as is, one in ``base_frame`` is
+        rotated by this joint state's thorax pose."""
+        if self.wrenches is None or self.analyzer is None:
+            return None, ""
+        t0 = time.perf_counter()
+        try:
+            frames = {cfg.thorax_frame_id or cfg.frame_id: np.eye(3)}
+            if cfg.base_frame and frame.thorax is not None:
+                frames[cfg.base_frame] = frame.thorax.R.T  # F_thorax = R^T F_base
+            match = self.wrenches.match(stamp, cfg.wrench_tolerance_s, frames, cfg.future_tolerance_s)
+            if not match.ok:
+                self.stats.count("force_not_matched")
+                return None, match.reason
+            fa = self.analyzer.analyse(res, match.force)
+            self.stats.count(f"force_{fa.status}")
+            return fa, ""
+        except Exception as exc:  # noqa: BLE001 - NaN force fields with the reason, never a lost answer
+            self.analyzer.reset()
+            self.stats.count("force_error")
+            return None, f"force analysis failed: {type(exc).__name__}: {exc}"
+        finally:
+            self.stats.on_stage("force", time.perf_counter() - t0)
 
     def _secondary(self, cyc, stamp: int, cfg: RuntimeConfig, ok: bool) -> None:
         """Marker and GH JRF: only built when someone listens."""

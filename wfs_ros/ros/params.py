@@ -16,6 +16,7 @@ from ..core.frames import FrameError, RigidTransform
 from ..core.problem import WFSOptions
 from ..lp import BACKENDS
 from .inputs import FUTURE_TOLERANCE_S, OUT_OF_RANGE_POLICIES, SIDE_SUFFIX
+from .wrench import WRENCH_TOLERANCE_S
 
 OPTIONS = WFSOptions()  # defaults of the capacity parameters
 # s: at 100 Hz a cycle has 10 ms; 8 ms of compute leaves ~2 ms to build and publish the answer
@@ -62,6 +63,12 @@ def _one_of(choices) -> str:
 PARAMETERS: tuple[Param, ...] = (
     # -- model
     Param("model", "myoarm", "arm model: 'myoarm' (embedded) or a path to an OpenSim .osim file", read_only=True),
+    Param(
+        "model_surrogate",
+        False,
+        "use the fitted surrogate of the .osim model (built and cached on first use; forces 'constant')",
+        read_only=True,
+    ),
     Param("forces", "constant", f"muscle force model: {_one_of(FORCE_MODELS)}", read_only=True, choices=FORCE_MODELS),
     Param("hand_body", "", "body carrying the hand point ('' = the model's default)", read_only=True),
     Param(
@@ -155,6 +162,20 @@ PARAMETERS: tuple[Param, ...] = (
         "stamps further ahead of the node clock (s) are processed but reported",
         (0.0, 3600.0),
     ),
+    Param(
+        "hand_wrench_topic",
+        "",
+        "geometry_msgs/WrenchStamped of the force the hand applies (frame_id: the thorax frame or base_frame); "
+        "'' = off.  Each answer then analyses the wrench nearest in time to its joint state: applied_force, "
+        "utilization, force_margin, the GH load and activation of the minimum-effort tensions",
+        read_only=True,
+    ),
+    Param(
+        "hand_wrench_tolerance",
+        WRENCH_TOLERANCE_S,
+        "largest time (s) between a joint state's stamp and the hand wrench matched to it",
+        (0.0, 10.0),
+    ),
     # -- outputs
     Param(
         "capacity_topic",
@@ -220,6 +241,13 @@ PARAMETERS: tuple[Param, ...] = (
         (0.0, 10000.0),
         read_only=True,
     ),
+    Param(
+        "stage_trace",
+        "",
+        "benchmarks: write every answer's stage times (receive, queue, compute, build, publish; wall "
+        "clock ns) to this .npz file when the node stops ('' = off)",
+        read_only=True,
+    ),
     # -- rerun
     Param(
         "rerun",
@@ -255,6 +283,7 @@ class RuntimeConfig:
     thorax_pose: RigidTransform | None = None  # fixed thorax pose in base_frame
     pose_timeout_s: float = POSE_TIMEOUT_S
     thorax_frame_id: str = ""
+    wrench_tolerance_s: float = WRENCH_TOLERANCE_S
 
     @property
     def jrf_direction(self) -> np.ndarray:
@@ -312,6 +341,7 @@ def build_runtime_config(v: dict, node_name: str = "/wfs_node") -> RuntimeConfig
         thorax_pose=pose,
         pose_timeout_s=float(v.get("pose_timeout", POSE_TIMEOUT_S)),
         thorax_frame_id=thorax_id,
+        wrench_tolerance_s=float(v["hand_wrench_tolerance"]),
     )
 
 
