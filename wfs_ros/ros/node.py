@@ -32,6 +32,7 @@ from rclpy.executors import (
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 from wfs_msgs.msg import WrenchCapacity, WrenchFeasibleSet
@@ -160,7 +161,10 @@ class WFSNode(Node):
                 depth=self.sub.qos_profile.depth or depth,
                 reliability=ReliabilityPolicy.BEST_EFFORT,
             )
-            self.sub_best_effort = self.create_subscription(JointState, v["input_topic"], self._on_joint_state, be)
+            # raw: a copy of a reliable publisher's message is dropped before it is deserialised
+            self.sub_best_effort = self.create_subscription(
+                JointState, v["input_topic"], self._on_joint_state, be, raw=True
+            )
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -259,10 +263,13 @@ class WFSNode(Node):
 
     # -- callbacks: each hands off or answers, none computes a polytope ------------------------------
     def _on_joint_state(self, msg, info) -> None:
-        """``info``: rclpy's message info (None when called directly)."""
+        """``msg``: a JointState, or its CDR bytes (the best-effort subscription); ``info``:
+        rclpy's message info (None when called directly)."""
         try:
             if info is not None and self.copies.seen(info):
                 return  # the same message from a reliable publisher through the other subscription
+            if isinstance(msg, bytes):  # DDS matched its type: a JointState
+                msg = deserialize_message(msg, JointState)
             self.stats.on_receive()
             dds = int(info.get("received_timestamp", 0)) if info is not None else 0
             self.worker.put(Item(msg, time.monotonic(), self.get_clock().now().nanoseconds, dds))
