@@ -52,8 +52,6 @@ from .service import answer_max_force
 
 #: the QoS policies ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` may set
 QOS_OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY)
-#: rmw_fastrtps' publication mode variable (see :func:`main`)
-PUBLICATION_MODE_VAR = "RMW_FASTRTPS_PUBLICATION_MODE"
 #: keep-last depth of the ~/capacity and ~/wfs publishers: a slow cycle ends with a burst of
 #: superseded answers (input rate x cycle time), which a reliable reader must be able to get
 OUTPUT_DEPTH = 1000
@@ -381,10 +379,6 @@ def main(argv=None) -> int:
     while loading the model."""
     argv = list(sys.argv if argv is None else argv)
     limit_blas_threads()
-    # rmw_fastrtps publishes synchronously by default: the send (~0.3-0.5 ms per answer to a
-    # reliable reader) would run on the node's one thread, between the cycles; asynchronous mode
-    # hands it to a Fast DDS thread (unless the user chose a mode)
-    os.environ.setdefault(PUBLICATION_MODE_VAR, "ASYNCHRONOUS")
     with loopback_profile(os.environ) as net_note:  # Fast DDS reads it when the participant is created
         try:
             rclpy.init(args=argv)
