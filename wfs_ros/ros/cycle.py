@@ -14,6 +14,10 @@ not computed) and the answer is built from the cycle expressed in that frame
 (:func:`.frames.express`).  Every model and engine call happens on this thread: with
 ``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
 answer is published, and only the finished result goes to the rerun sink (its own thread).
+
+With a hand wrench buffer (parameter ``hand_wrench_topic``), each computed answer also carries
+the analysis of the wrench nearest in time to its joint state (:mod:`.wrench`,
+:mod:`wfs_ros.core.force_analysis`), on this thread, before the answer is published.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from std_msgs.msg import Header
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
+from ..core.force_analysis import ForceAnalyzer
 from ..sinks.rerun_sink import CycleInfo
 from .convert import (
     capacity_message,
@@ -45,6 +50,7 @@ from .convert import (
 from .frames import OutputFrame, PoseBuffer, express, resolve
 from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
 from .params import RuntimeConfig
+from .wrench import WrenchBuffer
 
 
 @dataclass
@@ -116,8 +122,11 @@ class CycleWorker:
         rerun=None,
         trace: StageTrace | None = None,
         poses: PoseBuffer | None = None,
+        wrenches: WrenchBuffer | None = None,
     ):
         self.engine, self.free_engine, self.rerun = engine, free_engine, rerun
+        self.wrenches = wrenches  # None: the hand force analysis is off
+        self.analyzer = ForceAnalyzer() if wrenches is not None else None
         self.trace = trace
         self._t_start = 0  # time.time_ns() at the start of the current cycle (for the trace)
         self.inputs, self.stats, self.out, self.log = inputs, stats, outputs, logger
@@ -225,13 +234,16 @@ class CycleWorker:
         self.inputs.mapper.out_of_range = cfg.out_of_range
         self.inputs.gate.future_tol_ns = int(round(cfg.future_tolerance_s * 1e9))
 
+    def _no_force_text(self) -> str:
+        return "" if self.wrenches is None else "not analysed: the answer has no capacity"
+
     def _templates(self, cfg: RuntimeConfig):
         """Status-only answers of this configuration, built once: an answer without geometry is
         a shallow copy with its own header, status and text (~0.1 ms less per superseded input,
         which counts at 1 kHz)."""
         if self._template_cfg is not cfg:
             kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
-            cap = status_only_capacity(0, Status.SUPERSEDED, "", **kw)
+            cap = status_only_capacity(0, Status.SUPERSEDED, "", force_text=self._no_force_text(), **kw)
             full = status_only_message(
                 0, Status.SUPERSEDED, "", model=self.model_name, coordinate_names=COORDINATES, options=cfg.options, **kw
             )
@@ -349,6 +361,8 @@ class CycleWorker:
                 if ok:
                     self.latest = (stamp, cyc, frame)
             clamped = d.status == Status.INPUT_CLAMPED
+            force, force_text = self._force(stamp, cfg, res, frame) if ok else (None, self._no_force_text())
+            cyc.force = force  # thorax frame; express() gives its applied force in the output frame
             out = express(cyc, frame)  # everything the answers carry, in the output frame
             cap = capacity_message(
                 out,
@@ -358,6 +372,8 @@ class CycleWorker:
                 jrf_direction=cfg.jrf_direction,
                 clamped=clamped,
                 note=d.reason,
+                force=out.force,
+                force_text=force_text,
             )
             full = None
             if self.out.wfs.get_subscription_count():
@@ -414,6 +430,31 @@ class CycleWorker:
                     self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
                 except Exception:  # noqa: BLE001
                     pass
+
+    def _force(self, stamp: int, cfg: RuntimeConfig, res, frame: OutputFrame):
+        """``(ForceAnalysis or None, reason)`` of the hand wrench matched to this cycle's joint state,
+        in the thorax frame: a wrench in the thorax frame is used as is, one in ``base_frame`` is
+        rotated by this joint state's thorax pose."""
+        if self.wrenches is None or self.analyzer is None:
+            return None, ""
+        t0 = time.perf_counter()
+        try:
+            frames = {cfg.thorax_frame_id or cfg.frame_id: np.eye(3)}
+            if cfg.base_frame and frame.thorax is not None:
+                frames[cfg.base_frame] = frame.thorax.R.T  # F_thorax = R^T F_base
+            match = self.wrenches.match(stamp, cfg.wrench_tolerance_s, frames, cfg.future_tolerance_s)
+            if not match.ok:
+                self.stats.count("force_not_matched")
+                return None, match.reason
+            fa = self.analyzer.analyse(res, match.force)
+            self.stats.count(f"force_{fa.status}")
+            return fa, ""
+        except Exception as exc:  # noqa: BLE001 - NaN force fields with the reason, never a lost answer
+            self.analyzer.reset()
+            self.stats.count("force_error")
+            return None, f"force analysis failed: {type(exc).__name__}: {exc}"
+        finally:
+            self.stats.on_stage("force", time.perf_counter() - t0)
 
     def _secondary(self, cyc, stamp: int, cfg: RuntimeConfig, ok: bool) -> None:
         """Marker and GH JRF: only built when someone listens."""

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import (
@@ -49,6 +49,7 @@ from .frames import PoseBuffer
 from .inputs import CopyFilter, InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
 from .params import StartupError
 from .service import answer_max_force
+from .wrench import WrenchBuffer
 
 #: the QoS policies ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` may set
 QOS_OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY)
@@ -114,6 +115,8 @@ class WFSNode(Node):
         self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10), qos_overriding_options=qo())
         self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10), qos_overriding_options=qo())
         self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], _reliable(10))
+        wrench_topic = str(v["hand_wrench_topic"]).strip()
+        self.wrenches = WrenchBuffer(self.resolve_topic_name(wrench_topic)) if wrench_topic else None
         self.poses = self.sub_pose = None
         if v["thorax_pose_topic"]:
             self.poses = PoseBuffer(cfg.base_frame, self.resolve_topic_name(str(v["thorax_pose_topic"])))
@@ -132,6 +135,7 @@ class WFSNode(Node):
             free_engine=free_engine,
             rerun=self.rerun,
             poses=self.poses,
+            wrenches=self.wrenches,
             trace=StageTrace(str(v["stage_trace"])) if v["stage_trace"] else None,
         )
         # named after the node's fully qualified name: two nodes never share a diagnostics entry
@@ -152,6 +156,11 @@ class WFSNode(Node):
             # a best-effort publisher does not match this one (rclpy would warn): the other takes it
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda _event: None),
         )
+        self.sub_wrench = None
+        if self.wrenches is not None:
+            # best effort matches reliable and best-effort F/T publishers alike
+            wq = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.sub_wrench = self.create_subscription(WrenchStamped, wrench_topic, self._on_wrench, wq)
         self.sub_best_effort = None
         if self.sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
             be = QoSProfile(
@@ -174,6 +183,7 @@ class WFSNode(Node):
             f" -> {self.pub_capacity.topic_name} ({self._qos_text(self.pub_capacity)}), {self.pub_wfs.topic_name} "
             f"in frame {cfg.frame_id}"
             + (f" (thorax pose from {self.sub_pose.topic_name})" if self.sub_pose is not None else "")
+            + (f"; hand wrench {self.sub_wrench.topic_name}" if self.sub_wrench is not None else "")
             + f"; rerun {rerun_mode}; ready {time.perf_counter() - t0:.2f} s after the start (warm-up "
             f"{self.warmup_s:.2f} s: JIT and one cold cycle)"
         )
@@ -195,6 +205,24 @@ class WFSNode(Node):
                     break
                 self._on_joint_state(*got)
                 n += 1
+        return n
+
+    def take_wrenches(self, limit: int = 1000) -> int:
+        """Takes every hand wrench waiting in its subscription's queue into the buffer (as
+        :meth:`take_inputs`, without the executor's per-callback cost); returns how many.  Called
+        right before a cycle, so the wrench stamped like its joint state is there when it arrived."""
+        sub, n = self.sub_wrench, 0
+        while sub is not None and n < limit:
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception as exc:  # noqa: BLE001 - e.g. destroyed at shutdown
+                self.get_logger().error(f"take: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
+                break
+            if got is None:
+                break
+            self._on_wrench(got[0])
+            n += 1
         return n
 
     @staticmethod
@@ -232,7 +260,10 @@ class WFSNode(Node):
 
         hand = params.hand_spec(v)
         try:
-            return for_side(models.load_model(str(v["model"]), forces=str(v["forces"]), hand_point=hand), self.side)
+            model = models.load_model(
+                str(v["model"]), forces=str(v["forces"]), hand_point=hand, surrogate=bool(v["model_surrogate"])
+            )
+            return for_side(model, self.side)
         except Exception as exc:
             raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
 
@@ -282,6 +313,18 @@ class WFSNode(Node):
                 self.get_logger().warning(f"thorax pose: {reason}", throttle_duration_sec=5.0)
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"thorax pose callback: {type(exc).__name__}: {exc}")
+
+    def _on_wrench(self, msg) -> None:
+        try:
+            st, f = msg.header.stamp, msg.wrench.force
+            self.wrenches.put(
+                st.sec * 1_000_000_000 + st.nanosec,
+                msg.header.frame_id,
+                (f.x, f.y, f.z),
+                self.get_clock().now().nanoseconds,
+            )
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"hand wrench callback: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
 
     def _on_set_parameters(self, changed):
         try:
@@ -361,12 +404,14 @@ def spin(executor, node: WFSNode, idle_timeout: float = 0.1, stop=None) -> None:
         if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
             run_ready(executor, idle_timeout if due is None else min(due, idle_timeout), limit=1)
             node.take_inputs()
+            node.take_wrenches()
             worker.answer_superseded()
         else:
             node.take_inputs()  # everything that arrived during the last cycle, at once
             worker.answer_superseded()
             run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
             node.take_inputs()
+            node.take_wrenches()
             worker.run_pending()
 
 
