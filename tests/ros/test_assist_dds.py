@@ -12,8 +12,6 @@ human's share never exceeds the capacity.
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -23,6 +21,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
+from tests.helpers.processes import process_env, stop_process
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"
@@ -53,10 +52,7 @@ STEPS = (0.1, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5, 2.0, 3.0)
 
 
 def _env() -> dict:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return process_env(DOMAIN)
 
 
 def _start(cmd: list, log: Path) -> subprocess.Popen:
@@ -64,15 +60,7 @@ def _start(cmd: list, log: Path) -> subprocess.Popen:
 
 
 def _stop(proc: subprocess.Popen) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-            return -9
-    return proc.returncode
+    return stop_process(proc, 20.0)
 
 
 def _stamp(msg) -> int:

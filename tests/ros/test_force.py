@@ -14,8 +14,6 @@
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -25,6 +23,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
+from tests.helpers.processes import process_env, stop_process
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"
@@ -52,10 +51,7 @@ FIELDS = ("utilization", "force_margin", "gh_ellipse_measure_at_force", "gh_comp
 
 
 def _env(domain: int = DOMAIN) -> dict:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return process_env(domain)
 
 
 def start_node(log_path: Path, *extra: str, domain: int = DOMAIN) -> subprocess.Popen:
@@ -66,15 +62,7 @@ def start_node(log_path: Path, *extra: str, domain: int = DOMAIN) -> subprocess.
 
 
 def stop(proc: subprocess.Popen) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-            return -9
-    return proc.returncode
+    return stop_process(proc, 20.0)
 
 
 def stamp_of(msg) -> int:

@@ -15,8 +15,6 @@ with localhost-only discovery.  Waits are on matched endpoints and on answers, w
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -26,6 +24,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
+from tests.helpers.processes import process_env, stop_process
 
 # localhost discovery and the loopback DDS profile for this process and its children are set for
 # the whole session by tests/conftest.py (before any participant exists)
@@ -46,10 +45,7 @@ from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS  # noqa: E402
 
 
 def _env(domain: int) -> dict:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return process_env(domain)
 
 
 def _start_node(domain: int, tmp: Path, *extra: str) -> subprocess.Popen:
@@ -71,15 +67,7 @@ def _start_node(domain: int, tmp: Path, *extra: str) -> subprocess.Popen:
 
 
 def _stop(proc: subprocess.Popen) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-            return -9
-    return proc.returncode
+    return stop_process(proc, 20.0)
 
 
 from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402

@@ -19,7 +19,6 @@ process' endpoints (its diagnostics arrive here) is an answer sure to be sent to
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -29,6 +28,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
+from tests.helpers.processes import process_env, stop_process
 
 rclpy = pytest.importorskip("rclpy")
 try:
@@ -54,10 +54,7 @@ Q2 = np.radians([30.0, 45.0, 10.0, 60.0, 0.0, 0.0, 0.0])  # a jump from Q1: a co
 
 
 def _env(domain: int, tmp: Path) -> dict:
-    env = loopback_env(os.environ, tmp)
-    env.update(ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return process_env(domain, loopback_env(os.environ, tmp), discovery=None)
 
 
 def _start(domain: int, tmp: Path, *extra: str):
@@ -67,16 +64,8 @@ def _start(domain: int, tmp: Path, *extra: str):
     return subprocess.Popen(cmd, env=_env(domain, tmp), cwd=str(REPO), stdout=log, stderr=subprocess.STDOUT)
 
 
-def _stop(proc) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-            return -9
-    return proc.returncode
+def _stop(proc: subprocess.Popen) -> int:
+    return stop_process(proc, 30.0)
 
 
 def _stamp(m) -> int:

@@ -42,6 +42,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.helpers import domain_ids
+from tests.helpers.processes import process_env, stop_process
 
 # localhost discovery and the loopback DDS profile for this process and its children are set for
 # the whole session by tests/conftest.py (before any participant exists)
@@ -502,10 +503,7 @@ def test_node_input_path_properties(inproc, msgs):
 
 
 def _env(domain: int, tmp: Path) -> dict:
-    env = loopback_env(os.environ, tmp)
-    env.update(ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return process_env(domain, loopback_env(os.environ, tmp), discovery=None)
 
 
 def _node_cmd(*extra, params=CONFIG):
@@ -700,16 +698,8 @@ def _start(domain, tmp, *extra):
     )
 
 
-def _stop(proc) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-            return -9
-    return proc.returncode
+def _stop(proc: subprocess.Popen) -> int:
+    return stop_process(proc, 30.0)
 
 
 def _trajectory(n, rate_hz):

@@ -17,8 +17,6 @@ Waits are on matched endpoints and on answers, with timeouts.
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +25,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
+from tests.helpers.processes import process_env, stop_process
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"
@@ -51,10 +50,7 @@ pytestmark = pytest.mark.ros
 
 
 def _env(domain: int) -> dict:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return process_env(domain)
 
 
 def _start(domain: int, tmp: Path, tag: str, *extra: str) -> subprocess.Popen:
@@ -66,15 +62,7 @@ def _start(domain: int, tmp: Path, tag: str, *extra: str) -> subprocess.Popen:
 
 
 def _stop(proc: subprocess.Popen) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-            return -9
-    return proc.returncode
+    return stop_process(proc, 20.0)
 
 
 def _ns(stamp) -> int:
