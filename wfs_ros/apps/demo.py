@@ -348,7 +348,7 @@ def summary_lines(s: dict, rrd: Path | None, node_log: Path) -> list[str]:
         f"{1e3 * s['latency_p50_s']:.1f} ms, p99 {1e3 * s['latency_p99_s']:.1f} ms",
         f"  compute time     p50 {1e3 * s['compute_p50_s']:.1f} ms, p99 {1e3 * s['compute_p99_s']:.1f} ms "
         f"(warm cycles {s['warm']})",
-        "  capacity (N)     min / max over computed cycles, model world frame:",
+        "  capacity (N)     min / max over computed cycles, along the thorax frame's named directions:",
     ]
     for k in NAMED_DIRECTIONS:
         lo, hi = s["capacity_min"][k], s["capacity_max"][k]
