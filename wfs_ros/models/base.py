@@ -106,6 +106,27 @@ class ArmModel(abc.ABC):
         return q
 
 
+def parse_hand_point(hand_point, body: str, point) -> tuple[str, np.ndarray]:
+    """``(body, point)`` from a ``hand_point`` option: None (the defaults ``body``, ``point``), a
+    mapping ``{"body": ..., "point": [x, y, z]}``, a pair ``(body, [x, y, z])`` or 3 numbers (m, in
+    ``body``).  Raises ModelError for anything else or a non-finite point; the caller checks the body."""
+    if hand_point is None:
+        return body, np.asarray(point, dtype=float).reshape(3)
+    if isinstance(hand_point, Mapping):
+        body, point = hand_point.get("body", body), hand_point.get("point")
+    elif isinstance(hand_point, (tuple, list)) and len(hand_point) == 2 and isinstance(hand_point[0], str):
+        body, point = hand_point
+    else:
+        point = hand_point
+    try:
+        point = np.asarray(point, dtype=float).reshape(3)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"hand_point must be 3 numbers (m), got {hand_point!r}") from exc
+    if not np.all(np.isfinite(point)):
+        raise ModelError("hand_point contains NaN or inf")
+    return body, point
+
+
 def glenoid_frame(gf1: np.ndarray, gf2: np.ndarray, gf3: np.ndarray) -> np.ndarray:
     """Glenoid-fossa frame of paper eq. (gh_frame): returns ^0R_GF = [x_GF y_GF z_GF].
 

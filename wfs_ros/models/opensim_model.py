@@ -73,13 +73,13 @@ Not thread-safe: one instance owns one OpenSim state.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..conventions import COORDINATES, FORCE_MODELS, N_COORDS
-from .base import R_WORLD_FROM_OSIM, ArmModel, ArmState, ModelError, glenoid_frame
+from .base import R_WORLD_FROM_OSIM, ArmModel, ArmState, ModelError, glenoid_frame, parse_hand_point
 
 #: Default hand point, in the frame of the hand body (metres): the centre of the third
 #: metacarpophalangeal (MCP3) joint.  MoBL-ARMS has a single rigid hand body and no finger
@@ -332,23 +332,9 @@ class OpenSimArmModel(ArmModel):
         hb = self._wrist_joint.getChildFrame().findBaseFrame().getName()
         while len(children.get(hb, [])) == 1:
             hb = children[hb][0]
-        body_name, point = hb, DEFAULT_HAND_POINT.copy()
-        if hand_point is not None:
-            if isinstance(hand_point, Mapping):
-                body_name = hand_point.get("body", hb)
-                point = hand_point.get("point")
-            elif isinstance(hand_point, (tuple, list)) and len(hand_point) == 2 and isinstance(hand_point[0], str):
-                body_name, point = hand_point
-            else:
-                point = hand_point
-            try:
-                point = np.asarray(point, dtype=float).reshape(3)
-            except (TypeError, ValueError) as exc:
-                raise ModelError(f"hand_point must be 3 numbers (m), got {hand_point!r}") from exc
-            if not np.all(np.isfinite(point)):
-                raise ModelError("hand_point contains NaN or inf")
-            if body_name not in bodies:
-                raise ModelError(f"hand_point body {body_name!r} not in {self.path.name}")
+        body_name, point = parse_hand_point(hand_point, hb, DEFAULT_HAND_POINT)
+        if body_name not in bodies:
+            raise ModelError(f"hand_point body {body_name!r} not in {self.path.name}")
         self.hand_body = body_name
         self.hand_point = point
         self._hand_station = self._osim.Vec3(*point.tolist())

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ...conventions import COORDINATES, N_COORDS
-from ..base import ArmModel, ArmState, ModelError, glenoid_frame
+from ..base import ArmModel, ArmState, ModelError, glenoid_frame, parse_hand_point
 from .fit import GridSpline
 
 _EYE4 = np.eye(4)
@@ -93,9 +93,10 @@ class SurrogateArmModel(ArmModel):
     # ------------------------------------------------------------------ setup
     @staticmethod
     def _resolve_hand(default, hand_point, names):
-        body, point = default["body"], np.asarray(default["point"], dtype=float)
-        if hand_point is None:
-            return body, point
+        body, point = parse_hand_point(hand_point, default["body"], default["point"])
+        if body not in names:
+            raise ModelError(f"hand_point body {body!r} is not a moving body of the surrogate ({sorted(names)})")
+        return body, point
         if isinstance(hand_point, Mapping):
             body, point = hand_point.get("body", body), hand_point.get("point")
         elif isinstance(hand_point, (tuple, list)) and len(hand_point) == 2 and isinstance(hand_point[0], str):
