@@ -192,27 +192,19 @@ class WFSNode(Node):
         """Takes every message waiting in the input subscriptions' queues, each through the
         subscription callback (the executor takes one per subscription per wait, ~0.3 ms of
         Python each: too slow for 1 kHz input); returns how many."""
-        n = 0
-        for sub in (self.sub, self.sub_best_effort):
-            while sub is not None:
-                try:
-                    with sub.handle:
-                        got = sub.handle.take_message(sub.msg_type, sub.raw)
-                except Exception as exc:  # noqa: BLE001 - e.g. destroyed at shutdown
-                    self.get_logger().error(f"take: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
-                    break
-                if got is None:
-                    break
-                self._on_joint_state(*got)
-                n += 1
-        return n
+        return sum(self._take(sub, self._on_joint_state) for sub in (self.sub, self.sub_best_effort))
 
     def take_wrenches(self, limit: int = 1000) -> int:
         """Takes every hand wrench waiting in its subscription's queue into the buffer (as
-        :meth:`take_inputs`, without the executor's per-callback cost); returns how many.  Called
-        right before a cycle, so the wrench stamped like its joint state is there when it arrived."""
-        sub, n = self.sub_wrench, 0
-        while sub is not None and n < limit:
+        :meth:`take_inputs`); returns how many.  Called right before a cycle, so the wrench stamped
+        like its joint state is there when it arrived."""
+        return self._take(self.sub_wrench, lambda msg, _info: self._on_wrench(msg), limit)
+
+    def _take(self, sub, callback, limit: int | None = None) -> int:
+        """Takes up to ``limit`` (None: all) waiting messages of ``sub`` (None: none) straight from
+        its queue, each to ``callback(msg, info)``."""
+        n = 0
+        while sub is not None and (limit is None or n < limit):
             try:
                 with sub.handle:
                     got = sub.handle.take_message(sub.msg_type, sub.raw)
@@ -221,7 +213,7 @@ class WFSNode(Node):
                 break
             if got is None:
                 break
-            self._on_wrench(got[0])
+            callback(*got)
             n += 1
         return n
 
