@@ -125,9 +125,18 @@ def test_grid_spec_degrees_fixed_and_ranges(tmp_path):
         ({"grid": {}}, "no coordinate"),
         ({"grid": {"elv_angle": [0, 10, 5]}, "fixed": {"elv_angle": 3}}, "both swept and fixed"),
         ({"grid": {"elv_angle": [0, 10, 5]}, "extra": 1}, "unknown key"),
+        ({"grid": {"elv_angle": [0, 10, 5]}, "order": ["shoulder_elv"]}, "'order' must list"),
+        ({"grid": {"elv_angle": [0, 10, 5]}, "order": "elv_angle"}, "'order' must list"),
     ):
         with pytest.raises(AtlasError, match=msg):
             build_spec(["myoarm"], grid=bad)
+    # 'order': the last coordinate varies fastest; the default order keeps the spec (and hash)
+    flipped = build_spec(["myoarm"], grid={**GRID, "order": ["shoulder_elv", "elv_angle"]}, chunk_size=4)
+    assert np.allclose(np.degrees(flipped.source.q[:4, 0]), [0, 10, 20, 20])
+    assert np.allclose(np.degrees(flipped.source.q[:4, 1]), [30, 30, 30, 40])
+    assert sorted(map(tuple, flipped.source.q)) == sorted(map(tuple, q))
+    same = build_spec(["myoarm"], grid={**GRID, "order": ["elv_angle", "shoulder_elv"]}, chunk_size=4)
+    assert same.digest() == spec.digest() != flipped.digest()
 
 
 @pytest.mark.slow  # loads MyoArm
@@ -258,6 +267,52 @@ def test_serial_table_columns_recording(tmp_path):
     assert (out / "capacity_workspace.png").is_file() and (out / "gh_reduction_workspace.png").is_file()
     meta = json.loads(pq.read_schema(out / "atlas.parquet").metadata[b"wfs_atlas"])
     assert meta["complete"] and len(meta["directions"]) == 8
+
+
+def test_model_directory_expands_to_its_osim_files(tmp_path):
+    from wfs_ros.atlas.spec import expand_models
+
+    d = tmp_path / "subjects"
+    d.mkdir()
+    for name in ("s2.osim", "s1.osim", "notes.txt"):
+        (d / name).write_text("<OpenSimDocument/>")
+    (d / "nested.osim").mkdir()  # a directory named like a model is not one
+    got = expand_models(["myoarm", str(d), str(d / "s1.osim")])
+    assert got == ["myoarm", str(d / "s1.osim"), str(d / "s2.osim")]  # sorted, duplicates dropped
+    empty = tmp_path / "none"
+    empty.mkdir()
+    with pytest.raises(AtlasError, match="holds no .osim file"):
+        expand_models([str(empty)])
+
+
+@pytest.mark.slow  # loads MyoArm
+def test_left_arm_is_the_mirrored_right_arm(tmp_path):
+    """``side="left"``: the same postures give the mirror image of the right arm's rows (hand y
+    reflected, left and right capacities swapped, the rest equal); a recording's joints are then
+    ``<coordinate>_l`` and ``_r`` names are not the left arm's."""
+    kw = dict(random=4, seed=2, engine="serial", chunk_size=2, progress=False, report=False)
+    right = run(tmp_path / "r", **kw).to_pydict()
+    left = run(tmp_path / "l", side="left", **kw).to_pydict()
+    assert left["status"] == right["status"] == ["ok"] * 4, left["reason"]
+    for c in ("front", "back", "up", "down"):
+        assert np.allclose(left[f"cap_{c}"], right[f"cap_{c}"], rtol=1e-9, atol=1e-9), c
+    assert np.allclose(left["cap_left"], right["cap_right"], rtol=1e-9, atol=1e-9)
+    assert np.allclose(left["cap_right"], right["cap_left"], rtol=1e-9, atol=1e-9)
+    assert np.allclose(left["gh_loss"], right["gh_loss"], rtol=1e-9, atol=1e-12)
+    assert np.allclose(left["hand_x"], right["hand_x"]) and np.allclose(left["hand_z"], right["hand_z"])
+    from wfs_ros.models import load_model
+    from wfs_ros.models.mirror import MirroredArmModel
+
+    plane = MirroredArmModel(load_model("myoarm")).plane_y  # the thorax midline
+    assert np.allclose(np.array(left["hand_y"]) + np.array(right["hand_y"]), 2 * plane, rtol=0, atol=1e-12)
+    assert build_spec(side="left", random=4, seed=2).digest() != build_spec(random=4, seed=2).digest()
+    p = tmp_path / "rec.csv"
+    p.write_text("t," + ",".join(f"{c}_l" for c in COORDINATES) + "\n0," + ",".join(["0.3"] * 7) + "\n")
+    assert np.allclose(csv_source(p, "left").q[0], 0.3)
+    with pytest.raises(AtlasError, match="no column for coordinate"):
+        csv_source(p, "right")
+    with pytest.raises(AtlasError, match="side must be one of"):
+        build_spec(side="middle", random=4)
 
 
 @pytest.mark.slow
@@ -460,6 +515,7 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path):
         (["--random", "0"], "positive integer"),
         (["--random", "5", "--directions", "sphere:0"], "between 1 and"),
         (["--random", "5", "--tol", "-1"], "tol must be positive"),
+        (["--random", "5", "--side", "middle"], "invalid choice"),
         ([], "one of the arguments"),
     ]
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -202,6 +202,7 @@ def cmd_atlas(args) -> int:
             args.out,
             args.model or ["myoarm"],
             surrogate=args.surrogate,
+            side=args.side,
             grid=args.grid,
             random=args.random,
             bag=args.bag,
@@ -274,6 +275,13 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", required=True, help="output directory (re-running with the same spec resumes)")
     a.add_argument("--model", action="append", help="myoarm (default), PATH.osim or a directory of .osim; repeatable")
     a.add_argument("--surrogate", action="store_true", help="the .osim models' fitted surrogates (built on first use)")
+    a.add_argument(
+        "--side",
+        choices=("right", "left"),
+        default="right",
+        help="arm side: right (default) or left (every model mirrored through the sagittal plane; "
+        "recordings' joints <coordinate>_l)",
+    )
     src = a.add_mutually_exclusive_group(required=True)
     src.add_argument("--grid", metavar="SPEC.yaml", help="grid spec: per coordinate min, max, step in degrees")
     src.add_argument("--random", type=int, metavar="N", help="N postures drawn over the model ranges")

@@ -21,6 +21,7 @@ from .spec import (
     AtlasError,
     AtlasSpec,
     bag_source,
+    check_side,
     csv_source,
     expand_models,
     grid_source,
@@ -82,15 +83,18 @@ def build_spec(
     seed: int = 0,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     surrogate: bool = False,
+    side: str = "right",
 ) -> AtlasSpec:
     """Validate the inputs and build the spec (raises :class:`AtlasError` with one line).
     ``surrogate``: the .osim models' fitted surrogates instead of the exact backend (built here,
-    once, before any worker starts, if not cached)."""
+    once, before any worker starts, if not cached).  ``side="left"``: every model mirrored into
+    the left arm (:mod:`wfs_ros.models.mirror`); recordings' joints are then ``<coordinate>_l``."""
     given = [k for k, v in (("grid", grid), ("random", random), ("bag", bag), ("csv", csv)) if v is not None]
     if len(given) != 1:
         raise AtlasError(f"give exactly one posture source (grid, random, bag or csv), got {given or 'none'}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise AtlasError(f"chunk size must be a positive integer, got {chunk_size!r}")
+    side = check_side(side)
     opts = options_dict(constraints, tol)
     dtext, dirs, dcols = parse_directions(directions)
     specs = expand_models(models)
@@ -104,7 +108,7 @@ def build_spec(
         else:
             source = random_source(random, seed, ranges)
     else:
-        source = bag_source(bag) if bag is not None else csv_source(csv)
+        source = bag_source(bag, side) if bag is not None else csv_source(csv, side)
         _model_ranges(specs, ids)
     return AtlasSpec(
         models=specs,
@@ -115,6 +119,7 @@ def build_spec(
         direction_columns=dcols,
         options=opts,
         chunk_size=chunk_size,
+        side=side,
     )
 
 
@@ -156,6 +161,7 @@ def run(
     ray_temp_dir: str | None = None,
     report: bool = True,
     surrogate: bool = False,
+    side: str = "right",
 ):
     """Compute (or resume) the atlas in directory ``out``; returns the ``pyarrow.Table``.
 
@@ -182,6 +188,7 @@ def run(
         seed=seed,
         chunk_size=chunk_size,
         surrogate=surrogate,
+        side=side,
     )
     info_spec_s = time.time() - t_start
     store = PartStore(Path(out), spec)
@@ -248,7 +255,7 @@ def _compute(spec, store, todo, info, total_rows, done_rows, engine, address, wo
 
     try:
         if engine == "serial":
-            pool = SerialPool(spec.models, spec.options, spec.directions, spec.direction_columns)
+            pool = SerialPool(spec.models, spec.options, spec.directions, spec.direction_columns, side=spec.side)
             info["workers"] = 1
         else:
             import ray
@@ -260,7 +267,9 @@ def _compute(spec, store, todo, info, total_rows, done_rows, engine, address, wo
             info["workers"] = n
             if progress:
                 print(f"atlas: starting {n} Ray workers", file=sys.stderr, flush=True)
-            pool = RayPool(spec.models, spec.options, spec.directions, spec.direction_columns, workers=n)
+            pool = RayPool(
+                spec.models, spec.options, spec.directions, spec.direction_columns, workers=n, side=spec.side
+            )
         info["warmup_s"] = pool.warmup_s
         # the bar starts once the workers are warm, so its rate and ETA are the computation's
         bar = tqdm(

@@ -146,7 +146,9 @@ def write_report(store, table) -> Path:
     lines = [
         "# Capacity atlas",
         "",
-        f"Spec hash `{store.digest[:16]}`; source **{spec.source.kind}**, {spec.n_postures} postures x "
+        f"Spec hash `{store.digest[:16]}`; {spec.side} arm"
+        f"{' (the models mirrored through the sagittal plane)' if spec.side == 'left' else ''}; "
+        f"source **{spec.source.kind}**, {spec.n_postures} postures x "
         f"{len(models)} model(s) = {spec.n_postures * len(models)} rows expected, {table.num_rows} in `atlas.parquet`.",
         f"Options: constraints `{spec.options['constraints']}`, tol {spec.options['tol']} N, polygon "
         f"`{spec.options['polygon']}` ({spec.options['sides']} sides), f_max {spec.options['f_max']} N; "
@@ -154,8 +156,10 @@ def write_report(store, table) -> Path:
         "",
     ]
     if spec.source.kind == "grid":
-        lines.append("Grid (degrees, serpentine order):")
-        for c, v in spec.source.description["grid"].items():
+        lines.append("Grid (degrees, serpentine order; the last swept coordinate varies fastest):")
+        grid = spec.source.description["grid"]
+        for c in spec.source.grid_axes:
+            v = grid[c]
             lines.append(f"- {c}: {v[0]:g} .. {v[-1]:g}, {len(v)} values")
         for c, v in spec.source.description["fixed"].items():
             lines.append(f"- {c}: fixed at {v:g}")

@@ -11,16 +11,18 @@ Posture sources (exactly one per atlas):
         elbow_flexion: 90
 
   The postures are visited in serpentine (boustrophedon) order, so consecutive postures differ by
-  one step of one coordinate and a warm-started engine stays warm across row ends.
+  one step of one coordinate and a warm-started engine stays warm across row ends.  The last
+  coordinate of ``order`` (default: the swept ones in :data:`COORDINATES` order) varies fastest;
+  ``order: [shoulder_rot, elv_angle]`` sweeps ``elv_angle`` within each ``shoulder_rot`` value.
 * **random**: ``N`` postures drawn uniformly (``numpy.random.default_rng(seed)``) over the
   intersection of the models' coordinate ranges, in draw order.
 * **recording**: every joint state of a rosbag2 bag (``sensor_msgs/msg/JointState``) or a CSV file,
   in time order.  Joint names map to coordinates as in the node (``<coordinate>`` or
-  ``<coordinate>_r``; extra joints are ignored); a message without all seven coordinates becomes a
+  ``<coordinate>_r``, for a left arm ``<coordinate>_l``; extra joints are ignored); a message without all seven coordinates becomes a
   ``rejected`` row, a position outside a model's range is clamped (status ``clamped``).
 
   CSV: a header line, one row per sample, positions in radians.  Joint columns are named
-  ``<coordinate>``, ``<coordinate>_r`` or ``q_<coordinate>``; an optional time column is ``t``,
+  ``<coordinate>``, ``<coordinate>_r`` (left arm: ``_l``) or ``q_<coordinate>``; an optional time column is ``t``,
   ``time`` or ``t_s`` (seconds) or ``stamp_ns`` (nanoseconds).
 
 Chunks are runs of ``chunk_size`` consecutive postures of one model.  A chunk's identity is the
@@ -47,6 +49,8 @@ SCHEMA_VERSION = 1
 DEFAULT_CHUNK_SIZE = 64
 MAX_POSTURES = 50_000_000  # per model; the posture array of a source is held in memory
 TIME_COLUMNS_S = ("t", "time", "t_s")
+#: arm sides and the joint-name suffix of each (as the node: ``<coordinate>_r`` / ``<coordinate>_l``)
+SIDE_SUFFIX = {"right": "_r", "left": "_l"}
 
 
 class AtlasError(ValueError):
@@ -201,9 +205,9 @@ def load_grid_spec(grid) -> dict:
         data = grid
     if not isinstance(data, Mapping):
         raise AtlasError("grid spec: expected a mapping with 'grid' (and optionally 'fixed')")
-    unknown = set(data) - {"grid", "fixed"}
+    unknown = set(data) - {"grid", "fixed", "order"}
     if unknown:
-        raise AtlasError(f"grid spec: unknown key(s) {sorted(unknown)}; use 'grid' and 'fixed'")
+        raise AtlasError(f"grid spec: unknown key(s) {sorted(unknown)}; use 'grid', 'fixed' and 'order'")
     swept = data.get("grid") or {}
     fixed = data.get("fixed") or {}
     if not isinstance(swept, Mapping) or not isinstance(fixed, Mapping):
@@ -218,7 +222,16 @@ def load_grid_spec(grid) -> dict:
         raise AtlasError(f"grid spec: {sorted(both)} both swept and fixed")
     axes = {c: _axis(c, swept[c]) for c in COORDINATES if c in swept}
     held = {c: _number(fixed[c], f"fixed.{c}") for c in COORDINATES if c in fixed}
-    return {"grid": {c: v.tolist() for c, v in axes.items()}, "fixed": held}
+    out = {"grid": {c: v.tolist() for c, v in axes.items()}, "fixed": held}
+    order = data.get("order")
+    if order is not None:
+        if isinstance(order, str) or not isinstance(order, Sequence) or sorted(map(str, order)) != sorted(axes):
+            raise AtlasError(
+                f"grid spec: 'order' must list the swept coordinates {list(axes)} once each, got {order!r}"
+            )
+        if list(order) != list(axes):  # the default order stays out of the spec (and its hash)
+            out["order"] = [str(c) for c in order]
+    return out
 
 
 def serpentine_indices(sizes: Sequence[int], start: int, stop: int) -> np.ndarray:
@@ -259,7 +272,7 @@ def grid_source(grid, ranges_list: Sequence[np.ndarray], model_names: Sequence[s
                 )
     lo = np.max([r[:, 0] for r in ranges_list], axis=0)
     hi = np.min([r[:, 1] for r in ranges_list], axis=0)
-    swept = [c for c in COORDINATES if c in axes_deg]
+    swept = list(spec.get("order", axes_deg))  # slowest first, the last varies fastest
     sizes = [len(axes_deg[c]) for c in swept]
     idx = serpentine_indices(sizes, 0, total)
     q = np.zeros((total, N_COORDS))
@@ -296,18 +309,27 @@ def random_source(n, seed, ranges_list: Sequence[np.ndarray]) -> Source:
     return Source(kind="random", description=desc, q=q, reason=[""] * int(n))
 
 
-def _coordinate_of(name: str) -> str | None:
+def check_side(side) -> str:
+    if side not in SIDE_SUFFIX:
+        raise AtlasError(f"side must be one of {list(SIDE_SUFFIX)}, got {side!r}")
+    return str(side)
+
+
+def _coordinate_of(name: str, side: str = "right") -> str | None:
+    """The coordinate a joint or column name stands for: ``<coordinate>``, ``q_<coordinate>`` or
+    ``<coordinate>`` with the side's suffix (``_r`` right, ``_l`` left); None for other names."""
     for prefix in ("q_",):
         if name.startswith(prefix) and name[len(prefix) :] in COORDINATES:
             return name[len(prefix) :]
     if name in COORDINATES:
         return name
-    if name.endswith("_r") and name[:-2] in COORDINATES:
-        return name[:-2]
+    suffix = SIDE_SUFFIX[side]
+    if name.endswith(suffix) and name[: -len(suffix)] in COORDINATES:
+        return name[: -len(suffix)]
     return None
 
 
-def _map_joint_state(names: Sequence[str], positions) -> tuple[np.ndarray, str]:
+def _map_joint_state(names: Sequence[str], positions, side: str = "right") -> tuple[np.ndarray, str]:
     """7 coordinates from a joint state (NaN where missing) and the reason if it is unusable."""
     q = np.full(N_COORDS, np.nan)
     src: dict[str, str] = {}
@@ -315,7 +337,7 @@ def _map_joint_state(names: Sequence[str], positions) -> tuple[np.ndarray, str]:
     if len(pos) != len(names):
         return q, f"{len(pos)} positions for {len(names)} joint names"
     for n, v in zip(names, pos):
-        c = _coordinate_of(str(n))
+        c = _coordinate_of(str(n), side)
         if c is None:
             continue
         if c in src:
@@ -351,7 +373,7 @@ def _recording_digest(path: Path) -> str:
     return _file_digest(path)
 
 
-def bag_source(path) -> Source:
+def bag_source(path, side: str = "right") -> Source:
     from ..apps.playback.bag import BagError, read_joint_states
 
     try:
@@ -360,7 +382,7 @@ def bag_source(path) -> Source:
         raise AtlasError(str(exc).strip().splitlines()[0]) from None
     qs, reasons = [], []
     for r in records:
-        q, why = _map_joint_state(r.names, r.positions)
+        q, why = _map_joint_state(r.names, r.positions, side)
         qs.append(q)
         reasons.append(why)
     stamps = [int(r.stamp_ns) for r in records]
@@ -368,7 +390,7 @@ def bag_source(path) -> Source:
     return _recording("bag", path, qs, reasons, [(s - t0) * 1e-9 for s in stamps], stamps)
 
 
-def csv_source(path) -> Source:
+def csv_source(path, side: str = "right") -> Source:
     p = Path(path)
     if not p.is_file():
         raise AtlasError(f"CSV recording not found: {path}")
@@ -380,7 +402,7 @@ def csv_source(path) -> Source:
     header = [h.strip() for h in rows[0]]
     cols: dict[str, int] = {}
     for j, h in enumerate(header):
-        c = _coordinate_of(h)
+        c = _coordinate_of(h, side)
         if c is not None:
             if c in cols:
                 raise AtlasError(f"CSV {path}: columns {header[cols[c]]!r} and {h!r} both map to {c!r}")
@@ -428,9 +450,10 @@ class AtlasSpec:
     direction_columns: list[str]
     options: dict  # WFSOptions fields
     chunk_size: int = DEFAULT_CHUNK_SIZE
+    side: str = "right"  # 'left': every model mirrored (wfs_ros.models.mirror)
 
     def description(self) -> dict:
-        return {
+        d = {
             "schema": SCHEMA_VERSION,
             "models": [{"spec": m, "id": i} for m, i in zip(self.models, self.model_ids)],
             "source": self.source.description,
@@ -438,6 +461,9 @@ class AtlasSpec:
             "options": self.options,
             "chunk_size": self.chunk_size,
         }
+        if self.side != "right":  # a right-arm spec keeps the hash it had before sides existed
+            d["side"] = self.side
+        return d
 
     def digest(self) -> str:
         blob = json.dumps(self.description(), sort_keys=True, separators=(",", ":"), default=float)
@@ -475,6 +501,7 @@ def options_dict(constraints: str, tol: float, **kw) -> dict:
 __all__ = [
     "AtlasError",
     "AtlasSpec",
+    "SIDE_SUFFIX",
     "Source",
     "SCHEMA_VERSION",
     "expand_models",

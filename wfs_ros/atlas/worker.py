@@ -77,8 +77,9 @@ class _ReusedState:
     it), so the matrices are computed once per posture; any other posture is computed with its
     own model instance, loaded on first need."""
 
-    def __init__(self, spec: str, ranges: np.ndarray, name: str):
+    def __init__(self, spec: str, ranges: np.ndarray, name: str, side: str = "right"):
         self.spec = spec
+        self.side = side
         self.ranges = ranges
         self.name = name
         self._model = None
@@ -92,19 +93,27 @@ class _ReusedState:
         if s is not None and np.array_equal(np.asarray(q, dtype=float), s.q):
             return s
         if self._model is None:
-            from ..models import load_model
-
-            self._model = load_model(self.spec)
+            self._model = _load(self.spec, self.side)
         return self._model.state(q)
+
+
+def _load(spec: str, side: str):
+    """Model ``spec`` for arm ``side`` (left: the right model mirrored)."""
+    from ..models import load_model
+    from ..models.mirror import for_side
+
+    return for_side(load_model(spec), side)
 
 
 class ChunkComputer:
     """Computes atlas chunks.  ``models``: model specs (``myoarm`` or ``.osim`` paths) indexed by
     the chunk's model index; ``options``: :class:`~wfs_ros.core.WFSOptions` fields;
-    ``directions``: (k, 3) requested directions with their ``direction_columns``."""
+    ``directions``: (k, 3) requested directions with their ``direction_columns``; ``side``:
+    ``right`` (the models as they are) or ``left`` (mirrored)."""
 
-    def __init__(self, models, options: dict, directions, direction_columns, keep_models: int = 2):
+    def __init__(self, models, options: dict, directions, direction_columns, keep_models: int = 2, side: str = "right"):
         self.models = list(models)
+        self.side = side
         self.options = dict(options)
         self.directions = np.asarray(directions, dtype=float).reshape(-1, 3)
         self.direction_columns = list(direction_columns)
@@ -121,14 +130,13 @@ class ChunkComputer:
             return self._pairs[m]
         from ..core import WFSOptions
         from ..core.engine import CapacityEngine
-        from ..models import load_model
 
         opts = WFSOptions(**self.options)
-        model = load_model(self.models[m])
+        model = _load(self.models[m], self.side)
         eng = CapacityEngine(model, opts, directions=self.directions, warm=True)
         free = None
         if opts.constraints != "none":
-            shared = _ReusedState(self.models[m], model.ranges.copy(), model.name)
+            shared = _ReusedState(self.models[m], model.ranges.copy(), model.name, self.side)
             free = CapacityEngine(shared, opts.with_(constraints="none"), directions=self.directions, warm=True)
         self._pairs[m] = (eng, free)
         while len(self._pairs) > self.keep_models:
@@ -265,9 +273,13 @@ class ChunkComputer:
                 fc = free.compute(qc)
                 num["time_free_s"][i] = fc.timings.get("total", fc.result.time_s)
                 free_ok = fc.result.ok
+                cap_free = np.asarray(fc.capacities, float)
                 if not free_ok:
                     notes.append(f"unconstrained WFS: {fc.result.status}")
-                num["gh_loss"][i] = gh_loss(cap_gh, np.asarray(fc.capacities, float), status, free_ok)
+                elif not np.all(np.isfinite(cap_free)):
+                    # zero hand force on the boundary of the exact set, just outside the inner hull
+                    notes.append("unconstrained WFS: zero hand force lies outside its inner polytope (gh_loss NaN)")
+                num["gh_loss"][i] = gh_loss(cap_gh, cap_free, status, free_ok)
             except Exception as exc:  # noqa: BLE001 - the constrained row stands; only the share is missing
                 free.reset()
                 notes.append(f"unconstrained WFS failed: {type(exc).__name__}: {exc}")
