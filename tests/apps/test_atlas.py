@@ -179,6 +179,9 @@ def test_csv_recording(tmp_path):
     src = csv_source(p)
     assert len(src) == 2 and np.allclose(src.q[0], 0.1)
     assert src.reason[0] == "" and "non-finite" in src.reason[1]
+    (tmp_path / "unusable.csv").write_text(header + "\n0.0," + ",".join(["nan"] * 7) + ",5\n")
+    with pytest.raises(AtlasError, match="none of its 1 joint states is usable"):
+        csv_source(tmp_path / "unusable.csv")
     assert np.allclose(src.extra["t_s"], [0.0, 0.5])
     (tmp_path / "empty.csv").write_text(header + "\n")
     with pytest.raises(AtlasError, match="no samples"):
@@ -313,6 +316,13 @@ def test_left_arm_is_the_mirrored_right_arm(tmp_path):
         csv_source(p, "right")
     with pytest.raises(AtlasError, match="side must be one of"):
         build_spec(side="middle", random=4)
+    from wfs_ros.apps.playback.bag import write_joint_states
+
+    names = tuple(f"{c}_r" for c in COORDINATES)  # a right arm's recording
+    write_joint_states(tmp_path / "bag_r", [(k, k, names, np.full(7, 0.3)) for k in (1, 2, 3)])
+    assert build_spec(bag=tmp_path / "bag_r").source.reason == [""] * 3
+    with pytest.raises(AtlasError, match="none of its 3 joint states is usable for the left arm"):
+        build_spec(side="left", bag=tmp_path / "bag_r")
 
 
 @pytest.mark.slow

@@ -353,9 +353,13 @@ def _map_joint_state(names: Sequence[str], positions, side: str = "right") -> tu
     return q, ""
 
 
-def _recording(kind: str, path, qs, reasons, t_s, stamp_ns) -> Source:
+def _recording(kind: str, path, qs, reasons, t_s, stamp_ns, side: str = "right") -> Source:
     if not qs:
         raise AtlasError(f"recording {path} holds no joint states")
+    if all(reasons):  # nothing to compute: as good as empty (e.g. the other arm's joint names)
+        raise AtlasError(
+            f"recording {path}: none of its {len(qs)} joint states is usable for the {side} arm (first: {reasons[0]})"
+        )
     desc = {"kind": kind, "file_sha256": _recording_digest(Path(path)), "n": len(qs)}
     extra = {"t_s": np.asarray(t_s, float)}
     if stamp_ns is not None:
@@ -387,7 +391,7 @@ def bag_source(path, side: str = "right") -> Source:
         reasons.append(why)
     stamps = [int(r.stamp_ns) for r in records]
     t0 = stamps[0] if stamps else 0
-    return _recording("bag", path, qs, reasons, [(s - t0) * 1e-9 for s in stamps], stamps)
+    return _recording("bag", path, qs, reasons, [(s - t0) * 1e-9 for s in stamps], stamps, side)
 
 
 def csv_source(path, side: str = "right") -> Source:
@@ -436,7 +440,7 @@ def csv_source(path, side: str = "right") -> Source:
         raise AtlasError(f"recording {path} holds a header but no samples")
     t0 = next((t for t in times if math.isfinite(t)), 0.0)
     st = stamps if ns_col is not None and all(s is not None for s in stamps) else None
-    return _recording("csv", path, qs, reasons, [t - t0 for t in times], st)
+    return _recording("csv", path, qs, reasons, [t - t0 for t in times], st, side)
 
 
 # -- the whole spec -----------------------------------------------------------------------------
