@@ -208,3 +208,34 @@ def test_worker_sends_buffered_scalars_when_idle(tmp_path, cycles):
         time.sleep(0.01)
     assert w.logged == 1 and sink.buffered == 0 and w.errors == 0
     w.close()
+
+
+def test_status_text_follows_the_status_not_the_solver_counters(tmp_path):
+    """``status/text``: a line at each status change; the same status whose text changes every
+    cycle (LP counts) at most once per STATUS_TEXT_PERIOD_S of stamps; no repeated status name."""
+    import dataclasses
+
+    from rerun.chunk import RrdReader
+
+    from tests.helpers.synthetic_arm import SyntheticArm
+    from wfs_ros.sinks.rerun_sink import STATUS_TEXT_PERIOD_S
+
+    eng = CapacityEngine(SyntheticArm(), WFSOptions(tol=5.0), warm=False)
+    cyc = eng.compute(np.zeros(7))
+    assert cyc.result.ok
+    path = tmp_path / "status.rrd"
+    sink = RerunSink(f"file:{path}")
+    dt = 0.01  # 100 Hz
+    n = int(round(3 * STATUS_TEXT_PERIOD_S / dt))  # 3 periods of OK cycles, each with its own text
+    for k in range(n):
+        res = dataclasses.replace(cyc.result, detail=f"{k} LPs")
+        sink.log_cycle(STAMP0 + dt * k, dataclasses.replace(cyc, result=res), info=CycleInfo(None, "", 0.001))
+    cap = dataclasses.replace(cyc.result, status="iteration_cap", detail="time budget reached")
+    sink.log_cycle(STAMP0 + dt * n, dataclasses.replace(cyc, result=cap), info=CycleInfo(None, "", 0.001))
+    sink.log_cycle(STAMP0 + dt * (n + 1), cyc, info=CycleInfo("clamped", "clamped to the model range: x", 0.001))
+    sink.close()
+    tbl, _, order = _rows(RrdReader(path).store(), "/status/text")
+    lines = [tbl.column("TextLog:text").to_pylist()[i][0] for i in order]
+    clamped = "; ".join(x for x in ("clamped to the model range: x", "ok", cyc.result.detail) if x)
+    want = ["ok: 0 LPs", "ok: 100 LPs", "ok: 200 LPs", "iteration_cap: time budget reached", f"clamped: {clamped}"]
+    assert lines == want, lines

@@ -50,6 +50,9 @@ TIMELINE = "stamp"
 #: the GH JRF arrow is drawn at this fraction of the hand-force scale (the JRF is several times
 #: the hand force: at the same scale the arrow would dwarf the arm)
 JRF_DRAW_FACTOR = 0.2
+#: ``status/text``: a line when the status changes, and for the same status with another text at
+#: most once per this many seconds of the stamp timeline
+STATUS_TEXT_PERIOD_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,7 @@ ENTITIES: tuple[Entity, ...] = (
     Entity("ichm/tolerance_reached", "Scalars", "N", "largest gap between the inner hull and the outer bound"),
     Entity("ichm/tolerance", "Scalars", "N", "the requested tolerance"),
     Entity("status/code", "Scalars", "1", "STATUS_* code of the answer (0 ok, 1 iteration cap, 5 clamped, ...)"),
-    Entity("status/text", "TextLog", "", "status name and text, logged when it changes"),
+    Entity("status/text", "TextLog", "", "status name and text: at a status change, else at most once a second"),
 )
 
 
@@ -210,7 +213,7 @@ class RerunSink:
         self.rec = None
         self.url = ""
         self.cycles = 0
-        self._last_status: tuple[str, str] | None = None
+        self._last_status: tuple[str, str, float] | None = None  # status, text, stamp (s) last logged
         self._series: dict[str, tuple[list[float], list[float]]] = {}  # scalar entity -> (stamps s, values)
         self._rows: dict[str, tuple[str, list[float], dict[str, list]]] = {}  # entity -> (archetype, stamps, fields)
         self._pending = 0  # cycles buffered
@@ -397,12 +400,19 @@ class RerunSink:
         except ValueError:
             status = Status.INTERNAL_ERROR
         self._scalar("status/code", status.code)
-        text = res.status + (f": {res.detail}" if res.detail else "")
-        if info.note:
-            text = f"{info.note}; {text}"
-        if self._last_status != (status.value, text):
-            self._last_status = (status.value, text)
-            rec.log("status/text", rr.TextLog(f"{status.value}: {text}", level=_LEVELS.get(status, "ERROR")))
+        parts = [info.note, res.status if res.status != status.value else "", res.detail]
+        text = "; ".join(x for x in parts if x)
+        last = self._last_status
+        # a new status at once; the same status with another text (the solver's counters change
+        # every cycle) at most every STATUS_TEXT_PERIOD_S of the stamp timeline
+        if (
+            last is None
+            or last[0] != status.value
+            or (last[1] != text and self._stamp - last[2] >= STATUS_TEXT_PERIOD_S)
+        ):
+            self._last_status = (status.value, text, self._stamp)
+            line = f"{status.value}: {text}" if text else status.value
+            rec.log("status/text", rr.TextLog(line, level=_LEVELS.get(status, "ERROR")))
 
     def close(self) -> None:
         """Flush and close (the .rrd footer is written here)."""
