@@ -7,5 +7,6 @@ cd "$REPO"
 bash scripts/setup_env.sh "$REPO/.venv"
 export AMENT_PREFIX_PATH="$REPO/.venv"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-62}"
+# The demo's processes run on the demo's own domain (wfs_demo --domain-id, default 42 or
+# $WFS_DEMO_DOMAIN_ID), never on $ROS_DOMAIN_ID: its /joint_states stay out of a ROS graph on this host.
 exec "$REPO/.venv/bin/wfs_demo" "$@"
