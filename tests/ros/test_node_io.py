@@ -26,6 +26,7 @@ from wfs_ros.ros.inputs import (
     LatestSlot,
     NodeStats,
     StampGate,
+    StampMemory,
     parse_joint_map,
 )
 
@@ -246,6 +247,53 @@ def test_stamp_gate_replay_warns_once_per_run():
     near = g2.check(NOW - 10**6, NOW)
     assert far.status == near.status == STAMP_DROPPED
     assert "--restamp" in far.reason and "--restamp" not in near.reason
+
+
+def test_stamp_gate_long_bag_played_twice_is_not_answered_again():
+    """The bundled real-motion recording is 12553 messages: played a second time with its stamps,
+    every one is a duplicate (no second answer, out of order or otherwise), one warning."""
+    g = StampGate()
+    stamps = [NOW - 200 * 10**9 + k * 10**7 for k in range(12553)]
+    assert all(g.check(s, NOW).accepted for s in stamps)
+    second = [g.check(s, NOW) for s in stamps]
+    assert {v.status for v in second} == {DUPLICATE}
+    assert sum(v.warn for v in second) == 1
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    ops=st.lists(st.tuples(st.booleans(), st.integers(0, 200)), max_size=300),
+    block=st.integers(1, 8),
+    blocks=st.integers(1, 4),
+)
+def test_stamp_memory_is_a_set_of_the_recent_stamps(ops, block, blocks):
+    """StampMemory holds every stamp of the last ``capacity`` added in increasing order and of the
+    last ``side`` others; it never claims a stamp that was not added."""
+    mem = StampMemory(capacity=block * blocks, block=block, side=5)
+    added: list[int] = []
+    for is_add, s in ops:
+        if is_add:
+            mem.add(s)
+            added.append(s)
+        else:
+            assert (s in mem) <= (s in added)
+    # the increasing run kept in blocks: every stamp of it newer than the oldest kept block
+    increasing, last = [], None
+    others = []
+    for s in added:
+        if last is None or s > last:
+            increasing.append(s)
+            last = s
+        else:
+            others.append(s)
+    kept = increasing[max(0, len(increasing) - len(increasing) % block - block * (blocks - 1)) :]
+    assert all(s in mem for s in kept)
+    side: list[int] = []  # the others, oldest forgotten first
+    for s in others:
+        if s not in side:
+            side = (side + [s])[-5:]
+    assert all(s in mem for s in side)
+    assert 2**70 not in mem and -1 not in mem
 
 
 def test_pipeline_passes_the_warning_on():

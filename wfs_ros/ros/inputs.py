@@ -31,7 +31,8 @@ on top of these defaults and override them for the same source name.
 
 Stamp policy (:class:`StampGate`, per message in arrival order; stamps in integer ns):
 
-* a stamp equal to one already seen (kept: the last ``memory`` stamps) is a *duplicate*: it is
+* a stamp equal to one already seen (kept: the last ``memory`` stamps, 2**20 by default, i.e.
+  2.9 h at 100 Hz: :class:`StampMemory`) is a *duplicate*: it is
   dropped and **not answered again** (its stamp already got its one answer); counted.  The
   first duplicate of a run of them (a run ends with the next accepted stamp) carries
   ``warn=True`` and a reason that says what happened and what to do: this is what a bag
@@ -56,11 +57,12 @@ Accounting (:class:`NodeStats`): every received message ends as exactly one of *
 (one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
 stamp: counted as ``duplicate_not_answered``); ``in_flight = received - answered -
 not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
-arrived during one cycle, the gate remembers ``memory`` stamps, the windows are fixed-size.
+arrived during one cycle, the gate remembers ``memory`` stamps (8 bytes each), the windows are fixed-size.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 import time
@@ -100,6 +102,7 @@ __all__ = [
     "StampVerdict",
     "JointMapper",
     "StampGate",
+    "StampMemory",
     "LatestSlot",
     "CopyFilter",
     "NodeStats",
@@ -276,10 +279,69 @@ class JointMapper:
         return InputResult(np.clip(q, self.lo, self.hi), ACCEPTED, "ok")
 
 
+class StampMemory:
+    """The last ``capacity`` stamps (int ns) added, for ``stamp in memory``.
+
+    Stamps added in increasing order (the accepted ones) go into sorted int64 blocks of
+    ``block`` stamps (8 bytes a stamp; the oldest block is forgotten past ``capacity``), looked
+    up by bisection; the others (out-of-order stamps, stamps after a re-based order) into a set
+    of at most ``side`` stamps, oldest forgotten first."""
+
+    _INT64_MAX = 2**63 - 1
+
+    def __init__(self, capacity: int = 1 << 20, block: int = 4096, side: int = 4096):
+        self.block = max(1, int(block))
+        self._max_blocks = max(1, int(capacity) // self.block)
+        self._blocks: deque[np.ndarray] = deque()  # increasing, disjoint
+        self._starts: list[int] = []  # first stamp of each block
+        self._tail: list[int] = []  # the block being filled (increasing)
+        self._tail_set: set[int] = set()
+        self._last: int | None = None  # the largest stamp in the blocks and the tail
+        self._block_last = -1  # the largest stamp in the blocks
+        self._side: set[int] = set()
+        self._side_order: deque[int] = deque()
+        self._side_max = max(1, int(side))
+
+    def add(self, s: int) -> None:
+        s = int(s)
+        if (self._last is None or s > self._last) and s <= self._INT64_MAX:
+            self._last = s
+            self._tail.append(s)
+            self._tail_set.add(s)
+            if len(self._tail) >= self.block:
+                self._blocks.append(np.array(self._tail, dtype=np.int64))
+                self._starts.append(self._tail[0])
+                self._block_last = self._tail[-1]
+                self._tail, self._tail_set = [], set()
+                if len(self._blocks) > self._max_blocks:
+                    self._blocks.popleft()
+                    del self._starts[0]
+            return
+        if s not in self._side:
+            self._side.add(s)
+            self._side_order.append(s)
+            while len(self._side_order) > self._side_max:
+                self._side.discard(self._side_order.popleft())
+
+    def __contains__(self, s: object) -> bool:
+        if s in self._tail_set or s in self._side:
+            return True
+        if not self._starts or not isinstance(s, int):
+            return False
+        if s < self._starts[0] or s > self._block_last:  # a new stamp (the usual case) ends here
+            return False
+        b = self._blocks[bisect.bisect_right(self._starts, s) - 1]
+        j = int(np.searchsorted(b, s))
+        return j < len(b) and int(b[j]) == s
+
+    def __len__(self) -> int:
+        return len(self._blocks) * self.block + len(self._tail) + len(self._side)
+
+
 class StampGate:
     """The stamp policy of the module doc.  Call :meth:`check` in arrival order."""
 
-    def __init__(self, future_tolerance_s: float = FUTURE_TOLERANCE_S, memory: int = 4096, warn_interval_s=10.0):
+    def __init__(self, future_tolerance_s: float = FUTURE_TOLERANCE_S, memory: int = 1 << 20, warn_interval_s=10.0):
         if not (future_tolerance_s >= 0 and math.isfinite(future_tolerance_s)):
             raise ValueError("future_tolerance_s must be finite and >= 0")
         self.future_tol_ns = int(round(future_tolerance_s * 1e9))
@@ -289,15 +351,10 @@ class StampGate:
         self._last_warn_ns: int | None = None
         self.newest: int | None = None
         self._newest_future = False
-        self._seen: set[int] = set()
-        self._order: deque[int] = deque()
-        self._memory = max(1, int(memory))
+        self._seen = StampMemory(capacity=memory, block=min(4096, max(1, int(memory))))
 
     def _remember(self, s: int) -> None:
         self._seen.add(s)
-        self._order.append(s)
-        while len(self._order) > self._memory:
-            self._seen.discard(self._order.popleft())
 
     def check(self, stamp_ns: int, now_ns: int) -> StampVerdict:
         try:
