@@ -391,18 +391,27 @@ def _descriptor(p: Param):
     return ParameterDescriptor(description=p.description, read_only=p.read_only, **extra)
 
 
+#: string parameters whose word for "none" YAML reads as false (``-p rerun:=off``): false means it
+FALSE_MEANS = {"rerun": "off"}
+
+
 def declare(node) -> None:
     """Declare every parameter on ``node``; refuses unknown overrides (StartupError)."""
     from rclpy.parameter import Parameter
 
     unset = {"double_array": Parameter.Type.DOUBLE_ARRAY, "string_array": Parameter.Type.STRING_ARRAY}
+    overrides = getattr(node, "_parameter_overrides", None)
+    for name, text in FALSE_MEANS.items():
+        ov = overrides.get(name) if isinstance(overrides, dict) else None
+        if ov is not None and ov.type_ == Parameter.Type.BOOL and ov.value is False:
+            overrides[name] = Parameter(name, value=text)
     for p in PARAMETERS:
         default = unset[p.unset] if p.default is None else p.default
         try:
             node.declare_parameter(p.name, default, _descriptor(p))
         except Exception as exc:
             raise StartupError(f"parameter '{p.name}': {exc}") from exc
-    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    overrides = overrides or {}
     unknown = sorted(k for k in overrides if k not in BY_NAME and not k.startswith("qos_overrides."))
     if unknown:
         raise StartupError(f"unknown parameter(s) {unknown}; known: {sorted(BY_NAME)}")
@@ -425,7 +434,10 @@ def check_command_line(node, argv, node_name: str) -> None:
     """rcl merges ``-p`` values into the ``--params-file`` ones and silently keeps the file's
     value when the types differ: refuse (StartupError) instead of running with another value."""
     for name, raw in command_line_parameters(argv or [], node_name):
-        if name in BY_NAME and not applied(node.get_parameter(name).value, raw):
+        value = node.get_parameter(name).value if name in BY_NAME else None
+        if name in FALSE_MEANS and value == FALSE_MEANS[name] and applied(False, raw):
+            continue
+        if name in BY_NAME and not applied(value, raw):
             p = node.get_parameter(name)
             raise StartupError(
                 f"parameter '{name}': command-line value {raw!r} was not applied (the parameter is "
