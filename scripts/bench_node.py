@@ -149,7 +149,8 @@ def _env(domain: int, tmp: Path) -> dict:
     return loopback_env(env, tmp)
 
 
-def _readline(proc, want: str, timeout: float) -> None:
+def _readline(proc, want: str, timeout: float, node=None, log_path: Path | None = None) -> None:
+    """Wait for the line ``want`` from ``proc``; give up at once if ``node`` exits meanwhile."""
     box: list[str] = []
 
     def rd():
@@ -161,7 +162,12 @@ def _readline(proc, want: str, timeout: float) -> None:
 
     t = threading.Thread(target=rd, daemon=True)
     t.start()
-    t.join(timeout)
+    deadline = time.monotonic() + timeout
+    while t.is_alive() and time.monotonic() < deadline:
+        t.join(0.2)
+        if node is not None and node.poll() is not None:
+            tail = log_path.read_text()[-1500:] if log_path is not None and log_path.is_file() else ""
+            raise RuntimeError(f"the node exited with code {node.returncode} before the consumer was ready:\n{tail}")
     if not box or box[0] != want:
         raise RuntimeError(f"consumer did not say {want!r} within {timeout:g} s ({box})")
 
@@ -216,7 +222,7 @@ def run_one(args, name: str, tmp: Path) -> dict:
     player = None
     rss: list[float] = []
     try:
-        _readline(cons, "ready", 180.0)
+        _readline(cons, "ready", 180.0, node, log_path)
         startup_s = time.monotonic() - t_launch
         pnode = psutil.Process(node.pid)
         pcmd = [

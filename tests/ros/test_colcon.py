@@ -1,6 +1,14 @@
 """The README's pip-only colcon workspace, run as written: colcon from the venv (PyPI
 colcon-common-extensions) builds wfs_msgs and wfs_ros in a temporary workspace, ``install/setup.bash``
 puts the installed packages first, and the installed ``wfs_node`` answers one JointState over DDS.
+
+The block's lines run once, in order: the build (with the lines before it) in one shell, then the
+environment lines and ``source install/setup.bash`` again in the node's shell (not the build).
+Before the node starts, the installed numba kernels get the clone's compiled cache
+(``__pycache__/*.nbi, *.nbc``; colcon keeps the sources' times, so numba's own source check
+decides whether an entry applies): the node then starts in seconds instead of compiling its
+kernels for 30-50 s, which every first start of a fresh install does and which this test does
+not need to prove.  Without a cache in the clone the node compiles, and the test still passes.
 """
 
 from __future__ import annotations
@@ -59,6 +67,21 @@ def _repo_status() -> str:
     ).stdout
 
 
+def seed_numba_cache(prefix: Path) -> int:
+    """Copy the clone's numba cache files of wfs_ros into the installed package under ``prefix``
+    (times kept); returns how many."""
+    pkgs = list(prefix.glob("lib/python*/site-packages/wfs_ros"))
+    assert len(pkgs) == 1, pkgs
+    n = 0
+    for f in (REPO / "wfs_ros").rglob("__pycache__/*.nb[ic]"):
+        dest = pkgs[0] / f.relative_to(REPO / "wfs_ros")
+        if (dest.parent.parent / f.name.split(".")[0]).with_suffix(".py").is_file():
+            dest.parent.mkdir(exist_ok=True)
+            shutil.copy2(f, dest)
+            n += 1
+    return n
+
+
 def test_readme_colcon_workspace_builds_and_answers(tmp_path):
     lines = readme_block()
     assert any(ln.startswith("colcon build --base-paths $REPO $REPO/msg_schemas") for ln in lines), lines
@@ -88,8 +111,12 @@ def test_readme_colcon_workspace_builds_and_answers(tmp_path):
     assert _repo_status() == before  # nothing written into the clone
     print(f"colcon build + source: {build_s:.1f} s")
 
-    # the README's last line: the installed node, in the sourced workspace
-    script = "set -eo pipefail\n" + "\n".join(lines[:-1]) + "\nexec " + lines[-1] + " -p tol:=5.0\n"
+    seeded = seed_numba_cache(ws / "install" / "wfs_ros")
+    print(f"numba cache: {seeded} files from the clone")
+
+    # the README's last line: the installed node, in the sourced workspace (built above)
+    env_lines = [ln for ln in lines[:-1] if not ln.startswith("colcon ")]
+    script = "set -eo pipefail\n" + "\n".join(env_lines) + "\nexec " + lines[-1] + " -p tol:=5.0\n"
     log_path = tmp_path / "node.log"
     with open(log_path, "w") as log:
         node = subprocess.Popen(
