@@ -67,6 +67,14 @@ def model_document(res, paper, sens: dict, grid: Grid) -> dict:
         hit = [k for k, i in enumerate(order) if mm[i] == m]
         if hit:
             best_per_minmax[m] = _public(res.row(order[hit[0]], rank=hit[0] + 1, with_tables=False))
+    ordered = {dim: res.labels(dim).ravel()[order] for dim in VARIANT_DIMS + READING_DIMS}
+    best_per_option: dict = {}
+    for dim, lab in ordered.items():
+        opts = list(dict.fromkeys(lab.tolist()))
+        if len(opts) > 1:
+            best_per_option[dim] = {
+                o: _public(res.row(order[k], rank=k + 1)) for o in opts for k in [int(np.argmax(lab == o))]
+            }
     return {
         "model": res.key,
         "spec": res.spec,
@@ -94,6 +102,7 @@ def model_document(res, paper, sens: dict, grid: Grid) -> dict:
             for k, i in enumerate(res.variant_order()[1][:TOP_VARIANTS])
         ],
         "best_per_minmax": best_per_minmax,
+        "best_per_option": best_per_option,
         "sensitivity": sens,
     }
 
@@ -194,7 +203,9 @@ def render_model(doc: dict, w, fig_rel: dict) -> None:
             for name, tab in cols:
                 trs.append([p, MODE_LABEL[m], name, *[fmt(v) for v in tab["table2"][p][m]]])
     _table(w, ["posture", "disloc / comp", "source", *TABLE2_COLUMNS], trs)
-    w("Dislocating shares (%, LP tensions, strict ellipse test) and maximal-force reductions (N):\n")
+    w(
+        "Dislocating shares (%, LP tensions, each row's share test; the default's is strict) and maximal-force reductions (N):\n"
+    )
     srs = []
     for name, tab in cols:
         srs.append(
@@ -238,6 +249,44 @@ def render_model(doc: dict, w, fig_rel: dict) -> None:
         "A row is not scored when one of its numbers is undefined: a ray that starts outside a polytope (zero force "
         "outside the constrained WFS, which passive tensions, hill t_min > 0, can cause under the GH limits).\n"
     )
+    bpo = doc.get("best_per_option")
+    if bpo:
+        w(
+            "Best row of each option (the row of 'best rank' above): its dislocating shares (%, under its own share "
+            "test), maximal-force reductions (N) and Table 2 RMS:\n"
+        )
+        brs = []
+        for dim, opts in bpo.items():
+            for o, r in opts.items():
+                tab = r["tables"]
+                brs.append(
+                    [
+                        dim,
+                        o,
+                        str(r["rank"]),
+                        fmt(r["scores"]["combined"], 3),
+                        " / ".join(fmt(tab["shares"]["without"][p]) for p in POSTURES),
+                        " / ".join(fmt(tab["shares"]["with"][p]) for p in POSTURES),
+                        r["labels"]["share test"],
+                        " / ".join(fmt(tab["max_reduction"][p]) for p in POSTURES),
+                        fmt(r["scores"]["t2_rms_N"]),
+                    ]
+                )
+        _table(
+            w,
+            [
+                "choice",
+                "option",
+                "rank",
+                "combined",
+                "share without 1/2/3",
+                "share with 1/2/3",
+                "share test",
+                "max red. 1/2/3",
+                "T2 RMS (N)",
+            ],
+            brs,
+        )
     # ---- numbers
     ns = doc["numbers"]
     w(

@@ -68,12 +68,19 @@ def headlines(tables: dict) -> dict:
     return out
 
 
+def text_maxima(paper: dict) -> dict:
+    """The text's maximal-force reductions (66/45/71 N) under the names of Table 2's max headlines."""
+    vals = paper_tables(paper)["max_reduction"]
+    return {f"{_P[p]} max": float(vals[p]) for p in POSTURES}
+
+
 def run_sensitivity(runner: VariantRunner, base: Variant, reading: Reading, paper: dict) -> dict:
     base_h = headlines(runner.tables(base, [reading])[reading])
     out = {
         "base": {**base.labels(), **reading.labels()},
         "base_values": base_h,
         "paper": headlines(paper_tables(paper)),
+        "paper_text": text_maxima(paper),
         "parameters": {},
     }
     for param, (label, values) in PARAMETERS.items():
