@@ -109,6 +109,51 @@ def test_score_of_hand_made_tables():
     assert np.isnan(score_tables(t1, pv)["combined"])
 
 
+def _paper_text() -> str | None:
+    """The paper's LaTeX source (``WFS_PAPER``, else ../shared/paper/*.txt beside the repository)."""
+    import os
+
+    env = os.environ.get("WFS_PAPER")
+    cands = [Path(env)] if env else sorted((REPO.parent / "shared" / "paper").glob("*.txt"))
+    for c in cands:
+        if c.is_file() and "tab:diff_force_constraints" in (t := c.read_text(errors="replace")):
+            return t
+    return None
+
+
+@pytest.mark.skipif(_paper_text() is None, reason="paper source not found (set WFS_PAPER)")
+def test_paper_values_match_the_paper_text_entry_by_entry():
+    import re
+
+    text = _paper_text()
+    assert text is not None
+    pv = _paper_yaml()
+    tab = text[text.index(r"\label{tab:diff_force_constraints}") :]
+    tab = tab[: tab.index(r"\end{tabular}")]
+    head = re.search(r"Posture & disloc & comp & (.*?)\\\\", tab)
+    assert head and [c.strip() for c in head.group(1).split("&")] == pv["table2"]["columns"]
+    rows = re.findall(r"\\hline\s*(\d)\s*&\s*ON\s*&\s*(ON|OFF)\s*&([^\\]*)\\\\", tab)
+    assert len(rows) == 6
+    n = 0
+    for p, comp, cells in rows:
+        mode = "disloc+comp" if comp == "ON" else "disloc"
+        for got, want in zip(pv["table2"]["rows"][f"posture{p}"][mode], map(int, cells.split("&")), strict=True):
+            assert got == want, (p, mode, got, want)
+            n += 1
+    assert n == 48
+
+    def triple(pattern):
+        m = re.search(pattern, text)
+        assert m, pattern
+        return dict(zip(POSTURES, map(int, m.groups())))
+
+    assert pv["max_force_reduction"]["values"] == triple(r"maximal forces were reduced by (\d+), (\d+) and (\d+) N")
+    pct = r"(\d+)\$\\%\$, (\d+)\$\\%\$,? and (\d+)\$\\%\$"
+    dv = pv["dislocating_vertices_percent"]
+    assert dv["without_constraints"] == triple(r"dislocation of the GH joint for " + pct)
+    assert dv["with_constraints"] == triple(r"percentages dropped to " + pct)
+
+
 def test_flatten_round_trip():
     pv = _paper_yaml()
     t = paper_tables(pv)
@@ -276,7 +321,7 @@ def _check_run(out: Path, key: str, spec: str):
 
 @pytest.mark.slow
 def test_small_grid_on_myoarm(tmp_path):
-    from wfs_ros.study.variants.report import run_variants
+    from wfs_ros.study.variants.report import render_saved, run_variants
 
     assert run_variants(tmp_path, model="myoarm", grid=Grid.small(), sensitivity=True, progress=False) == 0
     _check_run(tmp_path, "myoarm", "myoarm")
@@ -293,7 +338,21 @@ def test_small_grid_on_myoarm(tmp_path):
     # a larger f_max never lowers the constrained set, so the front reduction cannot grow with it
     fm = sens["parameters"]["f_max"]["values"]
     assert fm["1.2"]["P1 front"] <= fm["0.8"]["P1 front"] + 1.0
-    assert (tmp_path / "variants" / "myoarm" / "sensitivity_default.png").stat().st_size > 10000
+    assert sens["paper_text"] == {"P1 max": 66.0, "P2 max": 45.0, "P3 max": 71.0}
+    png = tmp_path / "variants" / "myoarm" / "sensitivity_default.png"
+    assert png.stat().st_size > 10000
+    # the best row of each option is the one the marginals rank, and its score follows from its tables
+    pv = _paper_yaml()
+    assert set(doc["best_per_option"]) == set(doc["marginals"])
+    for dim, opts in doc["best_per_option"].items():
+        for o, r in opts.items():
+            assert r["labels"][dim] == o and r["rank"] == doc["marginals"][dim][o]["best_rank"], (dim, o)
+            assert r["scores"]["combined"] == pytest.approx(rescore(r["tables"], pv)["combined"], rel=1e-9)
+    # the saved JSON renders the same report and redraws the figures
+    md = (tmp_path / "variants.md").read_text()
+    png.unlink()
+    render_saved(tmp_path)
+    assert (tmp_path / "variants.md").read_text() == md and png.stat().st_size > 10000
 
 
 @pytest.mark.slow

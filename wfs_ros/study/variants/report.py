@@ -448,6 +448,10 @@ def render(docs: list, skipped: dict, meta: dict, grid: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def _figure_title(key: str, which: str) -> str:
+    return f"{key}: headline numbers, one parameter at a time around the {which} row"
+
+
 def run_variants(
     out_dir,
     model: str = "both",
@@ -502,7 +506,7 @@ def run_variants(
         for which, s in sens.items():
             sensitivity_figure(
                 s,
-                f"{key}: headline numbers, one parameter at a time around the {which} row",
+                _figure_title(key, which),
                 mdir / f"sensitivity_{which}.png",
             )
         doc = model_document(res, paper, sens, grid)
@@ -532,10 +536,19 @@ def run_variants(
     return code if docs else 1
 
 
-def render_saved(out_dir) -> Path:
-    """Re-render ``out_dir/variants.md`` from the saved ``variants/meta.json`` and per-model JSON."""
+def render_saved(out_dir, figures: bool = True) -> Path:
+    """Re-render ``out_dir/variants.md`` (and, with ``figures``, the sensitivity figures) from the
+    saved ``variants/meta.json`` and per-model JSON, without recomputing."""
     out = Path(out_dir)
     meta = json.loads((out / "variants" / "meta.json").read_text())
     docs = [json.loads((out / "variants" / k / "variants.json").read_text()) for k in meta["models"]]
+    if figures:
+        for doc in docs:
+            for which, s in doc["sensitivity"].items():
+                sensitivity_figure(
+                    s,
+                    _figure_title(doc["model"], which),
+                    out / "variants" / doc["model"] / f"sensitivity_{which}.png",
+                )
     (out / "variants.md").write_text(render(docs, meta.get("skipped", {}), meta, meta["grid"]))
     return out / "variants.md"

@@ -96,9 +96,37 @@ def run_sensitivity(runner: VariantRunner, base: Variant, reading: Reading, pape
     return out
 
 
+#: parameters given as factors of the base value (neutral 1); the others add to it (neutral 0)
+FACTOR_PARAMETERS = ("ratio_cc", "ratio_ap", "f_max")
+
+
+def inner_values(param: str, values) -> list[str]:
+    """Keys of the parameter's values closest to no change (e.g. -5/+5 deg of -10/-5/+5/+10)."""
+    neutral = 1.0 if param in FACTOR_PARAMETERS else 0.0
+    d = {k: abs(float(k) - neutral) for k in values}
+    near = min(d.values())
+    return [k for k, v in d.items() if v <= near + 1e-9]
+
+
+def _amplitudes(sens: dict, inner: bool) -> str:
+    """'±5°, ±10 %, ±10 mm': the distinct amplitudes of the parameters' (inner) values."""
+    out: list[str] = []
+    for prm, pr in sens["parameters"].items():
+        keys = inner_values(prm, pr["values"]) if inner else list(pr["values"])
+        if prm in FACTOR_PARAMETERS:
+            a = f"±{max(abs(float(k) - 1.0) for k in keys) * 100:.0f} %"
+        else:
+            a = f"±{max(abs(float(k)) for k in keys):g}" + ("°" if prm.endswith("_deg") else " mm")
+        if a not in out:
+            out.append(a)
+    return ", ".join(out)
+
+
 def sensitivity_figure(sens: dict, title: str, path: Path) -> Path:
-    """Bands (min..max over each parameter's values, the default inside) per headline number,
-    the base value as a black tick, the paper's value as a red star."""
+    """Per headline number and parameter: a thin bar over the range of all the parameter's values
+    (e.g. +-10 deg) and a thick bar over the inner ones (+-5 deg), both with the base value; the
+    base value as a black tick, the paper's Table 2 value as a red star and, for the max columns,
+    the text's maximal-force reduction as an open star."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -108,6 +136,7 @@ def sensitivity_figure(sens: dict, title: str, path: Path) -> Path:
     colours = plt.cm.tab10(np.arange(len(params)))
     force_names = [h[0] for h in FORCE_HEADLINES]
     share_names = [f"share {h[0]}" for h in SHARE_HEADLINES]
+    text = sens.get("paper_text", {})
     fig, axes = plt.subplots(2, 1, figsize=(13, 8.5), gridspec_kw={"height_ratios": [1.6, 1]})
     for ax, names, unit in ((axes[0], force_names, "N"), (axes[1], share_names, "%")):
         width = 0.8
@@ -116,26 +145,53 @@ def sensitivity_figure(sens: dict, title: str, path: Path) -> Path:
             for j, prm in enumerate(params):
                 pr = sens["parameters"][prm]
                 x = i - width / 2 + (j + 0.5) * width / len(params)
-                vals = [pr["values"][k][h] for k in pr["values"]] + [b]
-                lo, hi = float(np.nanmin(vals)), float(np.nanmax(vals))
-                ax.plot(
-                    [x, x],
-                    [lo, hi],
-                    color=colours[j],
-                    lw=5,
-                    solid_capstyle="butt",
-                    label=pr["label"] if i == 0 else None,
-                )
+                for keys, lw in ((list(pr["values"]), 1.5), (inner_values(prm, pr["values"]), 5)):
+                    vals = [pr["values"][k][h] for k in keys] + [b]
+                    lo, hi = float(np.nanmin(vals)), float(np.nanmax(vals))
+                    ax.plot(
+                        [x, x],
+                        [lo, hi],
+                        color=colours[j],
+                        lw=lw,
+                        solid_capstyle="butt",
+                        label=pr["label"] if (i == 0 and lw == 5) else None,
+                    )
             ax.plot([i - width / 2, i + width / 2], [b, b], color="black", lw=1.5, label="base" if i == 0 else None)
-            ax.plot(i, sens["paper"][h], marker="*", color="red", ms=12, ls="none", label="paper" if i == 0 else None)
+            ax.plot(
+                i,
+                sens["paper"][h],
+                marker="*",
+                color="red",
+                ms=12,
+                ls="none",
+                label="paper (Table 2; shares of the text)" if i == 0 else None,
+            )
+            if h in text:
+                ax.plot(
+                    i,
+                    text[h],
+                    marker="*",
+                    mfc="none",
+                    mec="red",
+                    ms=16,
+                    ls="none",
+                    label="paper text: maximal forces reduced by" if h == "P1 max" else None,
+                )
         ax.set_xticks(range(len(names)))
         ax.set_xticklabels([n.replace("share ", "") for n in names], rotation=30, ha="right")
         ax.set_ylabel("force difference (N)" if unit == "N" else "dislocating vertices (%)")
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=3, loc="upper left")
-    axes[0].set_title(title, fontsize=10)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, ncol=5, loc="upper center", bbox_to_anchor=(0.5, 0.955))
+    fig.suptitle(
+        f"{title}\nthick bar: the values closest to the base ({_amplitudes(sens, True)}), "
+        f"thin bar: all ({_amplitudes(sens, False)})",
+        fontsize=10,
+        y=0.995,
+    )
+    axes[0].set_title("Table 2 entries with both constraints, and with the non-dislocation one alone", fontsize=9)
     axes[1].set_title("dislocating share of the WFS vertices, without / with GH constraints", fontsize=9)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.09, top=0.86, hspace=0.42)
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return Path(path)
