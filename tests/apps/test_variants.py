@@ -289,6 +289,27 @@ def test_committed_scores_follow_from_their_tables():
         assert combined == sorted(combined), f
 
 
+CONCLUSION = REPO / "docs" / "study_example" / "variants_conclusion.md"
+
+
+@pytest.mark.skipif(not CONCLUSION.is_file(), reason="no committed variants_conclusion.md")
+def test_committed_conclusion_cites_the_committed_report():
+    """Every decimal number and every 'row N' of the hand-written conclusion is printed in the
+    generated variants.md or report.md, so a regenerated report with other numbers fails here."""
+    import re
+
+    text = CONCLUSION.read_text()
+    printed = (EXAMPLE.parent / "variants.md").read_text() + (EXAMPLE.parent / "report.md").read_text()
+    cells = set(re.findall(r"-?\d+\.\d+", printed))
+    decimals = re.findall(r"(?<![\d.])\d+\.\d+", text)
+    assert len(decimals) > 20
+    missing = sorted({x for x in decimals if x not in cells and f"-{x}" not in cells})
+    assert not missing, f"numbers of the conclusion not in variants.md / report.md: {missing}"
+    ranks = set(re.findall(r"\| (\d+)(?: \(default\))? \|", printed))
+    stale = sorted({r for r in re.findall(r"\brows? (\d+)(?!\.?\d)", text) if r not in ranks})
+    assert not stale, f"row ranks of the conclusion not in variants.md: {stale}"
+
+
 # ------------------------------------------------------------------------------- grid runs
 def _check_run(out: Path, key: str, spec: str):
     pv = _paper_yaml()

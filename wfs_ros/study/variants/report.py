@@ -29,7 +29,15 @@ from . import (
     paper_tables,
     run_grid,
 )
-from .sensitivity import FORCE_HEADLINES, PARAMETERS, SHARE_HEADLINES, run_sensitivity, sensitivity_figure
+from .sensitivity import (
+    FORCE_HEADLINES,
+    PARAMETERS,
+    SHARE_HEADLINES,
+    amplitudes,
+    inner_values,
+    run_sensitivity,
+    sensitivity_figure,
+)
 
 TOP_SCORES = 200  # rows of the ranking saved with their scores
 TOP_TABLES = 50  # ... and with their tables
@@ -363,16 +371,18 @@ def render_model(doc: dict, w, fig_rel: dict) -> None:
         srows = []
         for h in names:
             cells = [h, fmt(sens["paper"][h], 0), fmt(sens["base_values"][h])]
-            for prm in sens["parameters"]:
-                lo, hi = sens["parameters"][prm]["range"][h]
-                cells.append(f"{fmt(lo)} … {fmt(hi)}")
+            for prm, pr in sens["parameters"].items():
+                lo, hi = pr["range"][h]
+                near = [pr["values"][k][h] for k in inner_values(prm, pr["values"])] + [sens["base_values"][h]]
+                cells.append(f"{fmt(lo)} … {fmt(hi)} ({fmt(float(np.nanmin(near)))} … {fmt(float(np.nanmax(near)))})")
             srows.append(cells)
         w(
             "Each cell: smallest … largest value over the parameter's values ("
             + "; ".join(
                 f"{PARAMETERS[p][0]}: {', '.join(f'{x:g}' for x in PARAMETERS[p][1])}" for p in sens["parameters"]
             )
-            + ") and the base value.\n"
+            + f") and the base value; in brackets over the values closest to the base only ({amplitudes(sens, True)}: "
+            "the figure's thick bars).\n"
         )
         _table(w, ["number", "paper", "base", *[PARAMETERS[p][0] for p in sens["parameters"]]], srows)
 

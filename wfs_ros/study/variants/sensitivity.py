@@ -108,7 +108,7 @@ def inner_values(param: str, values) -> list[str]:
     return [k for k, v in d.items() if v <= near + 1e-9]
 
 
-def _amplitudes(sens: dict, inner: bool) -> str:
+def amplitudes(sens: dict, inner: bool) -> str:
     """'±5°, ±10 %, ±10 mm': the distinct amplitudes of the parameters' (inner) values."""
     out: list[str] = []
     for prm, pr in sens["parameters"].items():
@@ -184,8 +184,8 @@ def sensitivity_figure(sens: dict, title: str, path: Path) -> Path:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, ncol=5, loc="upper center", bbox_to_anchor=(0.5, 0.955))
     fig.suptitle(
-        f"{title}\nthick bar: the values closest to the base ({_amplitudes(sens, True)}), "
-        f"thin bar: all ({_amplitudes(sens, False)})",
+        f"{title}\nthick bar: the values closest to the base ({amplitudes(sens, True)}), "
+        f"thin bar: all ({amplitudes(sens, False)})",
         fontsize=10,
         y=0.995,
     )
