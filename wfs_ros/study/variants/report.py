@@ -29,7 +29,15 @@ from . import (
     paper_tables,
     run_grid,
 )
-from .sensitivity import FORCE_HEADLINES, PARAMETERS, SHARE_HEADLINES, run_sensitivity, sensitivity_figure
+from .sensitivity import (
+    FORCE_HEADLINES,
+    PARAMETERS,
+    SHARE_HEADLINES,
+    amplitudes,
+    inner_values,
+    run_sensitivity,
+    sensitivity_figure,
+)
 
 TOP_SCORES = 200  # rows of the ranking saved with their scores
 TOP_TABLES = 50  # ... and with their tables
@@ -67,6 +75,14 @@ def model_document(res, paper, sens: dict, grid: Grid) -> dict:
         hit = [k for k, i in enumerate(order) if mm[i] == m]
         if hit:
             best_per_minmax[m] = _public(res.row(order[hit[0]], rank=hit[0] + 1, with_tables=False))
+    ordered = {dim: res.labels(dim).ravel()[order] for dim in VARIANT_DIMS + READING_DIMS}
+    best_per_option: dict = {}
+    for dim, lab in ordered.items():
+        opts = list(dict.fromkeys(lab.tolist()))
+        if len(opts) > 1:
+            best_per_option[dim] = {
+                o: _public(res.row(order[k], rank=k + 1)) for o in opts for k in [int(np.argmax(lab == o))]
+            }
     return {
         "model": res.key,
         "spec": res.spec,
@@ -94,6 +110,7 @@ def model_document(res, paper, sens: dict, grid: Grid) -> dict:
             for k, i in enumerate(res.variant_order()[1][:TOP_VARIANTS])
         ],
         "best_per_minmax": best_per_minmax,
+        "best_per_option": best_per_option,
         "sensitivity": sens,
     }
 
@@ -194,7 +211,9 @@ def render_model(doc: dict, w, fig_rel: dict) -> None:
             for name, tab in cols:
                 trs.append([p, MODE_LABEL[m], name, *[fmt(v) for v in tab["table2"][p][m]]])
     _table(w, ["posture", "disloc / comp", "source", *TABLE2_COLUMNS], trs)
-    w("Dislocating shares (%, LP tensions, strict ellipse test) and maximal-force reductions (N):\n")
+    w(
+        "Dislocating shares (%, LP tensions, each row's share test; the default's is strict) and maximal-force reductions (N):\n"
+    )
     srs = []
     for name, tab in cols:
         srs.append(
@@ -238,6 +257,44 @@ def render_model(doc: dict, w, fig_rel: dict) -> None:
         "A row is not scored when one of its numbers is undefined: a ray that starts outside a polytope (zero force "
         "outside the constrained WFS, which passive tensions, hill t_min > 0, can cause under the GH limits).\n"
     )
+    bpo = doc.get("best_per_option")
+    if bpo:
+        w(
+            "Best row of each option (the row of 'best rank' above): its dislocating shares (%, under its own share "
+            "test), maximal-force reductions (N) and Table 2 RMS:\n"
+        )
+        brs = []
+        for dim, opts in bpo.items():
+            for o, r in opts.items():
+                tab = r["tables"]
+                brs.append(
+                    [
+                        dim,
+                        o,
+                        str(r["rank"]),
+                        fmt(r["scores"]["combined"], 3),
+                        " / ".join(fmt(tab["shares"]["without"][p]) for p in POSTURES),
+                        " / ".join(fmt(tab["shares"]["with"][p]) for p in POSTURES),
+                        r["labels"]["share test"],
+                        " / ".join(fmt(tab["max_reduction"][p]) for p in POSTURES),
+                        fmt(r["scores"]["t2_rms_N"]),
+                    ]
+                )
+        _table(
+            w,
+            [
+                "choice",
+                "option",
+                "rank",
+                "combined",
+                "share without 1/2/3",
+                "share with 1/2/3",
+                "share test",
+                "max red. 1/2/3",
+                "T2 RMS (N)",
+            ],
+            brs,
+        )
     # ---- numbers
     ns = doc["numbers"]
     w(
@@ -314,16 +371,18 @@ def render_model(doc: dict, w, fig_rel: dict) -> None:
         srows = []
         for h in names:
             cells = [h, fmt(sens["paper"][h], 0), fmt(sens["base_values"][h])]
-            for prm in sens["parameters"]:
-                lo, hi = sens["parameters"][prm]["range"][h]
-                cells.append(f"{fmt(lo)} … {fmt(hi)}")
+            for prm, pr in sens["parameters"].items():
+                lo, hi = pr["range"][h]
+                near = [pr["values"][k][h] for k in inner_values(prm, pr["values"])] + [sens["base_values"][h]]
+                cells.append(f"{fmt(lo)} … {fmt(hi)} ({fmt(float(np.nanmin(near)))} … {fmt(float(np.nanmax(near)))})")
             srows.append(cells)
         w(
             "Each cell: smallest … largest value over the parameter's values ("
             + "; ".join(
                 f"{PARAMETERS[p][0]}: {', '.join(f'{x:g}' for x in PARAMETERS[p][1])}" for p in sens["parameters"]
             )
-            + ") and the base value.\n"
+            + f") and the base value; in brackets over the values closest to the base only ({amplitudes(sens, True)}: "
+            "the figure's thick bars).\n"
         )
         _table(w, ["number", "paper", "base", *[PARAMETERS[p][0] for p in sens["parameters"]]], srows)
 
@@ -399,6 +458,10 @@ def render(docs: list, skipped: dict, meta: dict, grid: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def _figure_title(key: str, which: str) -> str:
+    return f"{key}: headline numbers, one parameter at a time around the {which} row"
+
+
 def run_variants(
     out_dir,
     model: str = "both",
@@ -453,7 +516,7 @@ def run_variants(
         for which, s in sens.items():
             sensitivity_figure(
                 s,
-                f"{key}: headline numbers, one parameter at a time around the {which} row",
+                _figure_title(key, which),
                 mdir / f"sensitivity_{which}.png",
             )
         doc = model_document(res, paper, sens, grid)
@@ -483,10 +546,19 @@ def run_variants(
     return code if docs else 1
 
 
-def render_saved(out_dir) -> Path:
-    """Re-render ``out_dir/variants.md`` from the saved ``variants/meta.json`` and per-model JSON."""
+def render_saved(out_dir, figures: bool = True) -> Path:
+    """Re-render ``out_dir/variants.md`` (and, with ``figures``, the sensitivity figures) from the
+    saved ``variants/meta.json`` and per-model JSON, without recomputing."""
     out = Path(out_dir)
     meta = json.loads((out / "variants" / "meta.json").read_text())
     docs = [json.loads((out / "variants" / k / "variants.json").read_text()) for k in meta["models"]]
+    if figures:
+        for doc in docs:
+            for which, s in doc["sensitivity"].items():
+                sensitivity_figure(
+                    s,
+                    _figure_title(doc["model"], which),
+                    out / "variants" / doc["model"] / f"sensitivity_{which}.png",
+                )
     (out / "variants.md").write_text(render(docs, meta.get("skipped", {}), meta, meta["grid"]))
     return out / "variants.md"
