@@ -5,6 +5,24 @@ __version__ = "0.1.0"
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def enable_crash_tracebacks() -> bool:
+    """Have a fatal signal (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT) write the Python traceback
+    of every thread to stderr before the process dies, so that a crash in native code (numba
+    kernels, OSQP, HiGHS, rclpy, rerun) shows where it happened.  For programs, called first in
+    their ``main``; keeps an earlier :mod:`faulthandler` setup (``PYTHONFAULTHANDLER``,
+    ``-X faulthandler``).  False when stderr has no file descriptor to write to."""
+    import faulthandler
+    import sys
+
+    if faulthandler.is_enabled():
+        return True
+    try:
+        faulthandler.enable(file=sys.stderr, all_threads=True)
+    except (AttributeError, RuntimeError, ValueError, OSError):  # no stderr, or one without fileno()
+        return False
+    return True
+
+
 def limit_blas_threads(n: int = 1):
     """Limit this process' BLAS / OpenMP thread pools to ``n`` threads, unless the user set one of
     :data:`BLAS_THREAD_VARIABLES`.  For programs (node, CLI, benchmarks), called at their start:

@@ -174,6 +174,9 @@ def _main(argv: list[str]) -> int:
 
 
 def main(argv=None) -> int:
+    from wfs_ros import enable_crash_tracebacks
+
+    enable_crash_tracebacks()
     return _main(list(sys.argv if argv is None else argv))
 
 

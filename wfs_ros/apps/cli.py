@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from .. import limit_blas_threads
+from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import CONSTRAINT_MODES, COORDINATES, FORCE_MODELS, POLYGON_KINDS, Status
 from ..core.problem import WFSOptions
 from ..lp import BACKENDS
@@ -313,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    enable_crash_tracebacks()
     limit_blas_threads()
     try:
         args = build_parser().parse_args(argv)

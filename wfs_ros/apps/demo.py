@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import limit_blas_threads
+from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import NAMED_DIRECTIONS, Status
 from ..ros.spinning import SpinningNode, wait_until
 
@@ -367,6 +367,7 @@ def summary_lines(s: dict, rrd: Path | None, node_log: Path) -> list[str]:
 
 
 def main(argv=None) -> int:
+    enable_crash_tracebacks()
     args = _parser().parse_args(argv)
     limit_blas_threads()
     out = Path(args.out)

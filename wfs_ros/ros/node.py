@@ -38,7 +38,7 @@ from visualization_msgs.msg import Marker
 from wfs_msgs.msg import WrenchCapacity, WrenchFeasibleSet
 from wfs_msgs.srv import MaxForce
 
-from .. import limit_blas_threads
+from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import Status
 from ..core.engine import CapacityEngine
 from . import params
@@ -414,6 +414,7 @@ def _error(text: str) -> None:
 def main(argv=None) -> int:
     """``wfs_node``: init, spin, shutdown.  Exit code 0, 2 on a startup error, 130 if interrupted
     while loading the model."""
+    enable_crash_tracebacks()
     argv = list(sys.argv if argv is None else argv)
     limit_blas_threads()
     with loopback_profile(os.environ) as net_note:  # Fast DDS reads it when the participant is created

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wfs_ros import enable_crash_tracebacks
 from wfs_ros.apps.playback.bag import DEFAULT_TOPIC, BagError, SerializedRecord, read_serialized
 
 __all__ = ["JointStatePlayer", "PlaybackStats", "build_schedule", "main", "parse_args"]
@@ -284,6 +285,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    enable_crash_tracebacks()
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(argv)  # --help exits here, before ROS starts
 

@@ -42,6 +42,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from wfs_ros import enable_crash_tracebacks
 from wfs_ros.apps.playback.bag import DEFAULT_TOPIC, BagError, BagWriter, register_msg_types
 from wfs_ros.apps.playback.provenance import custom_data, model_fingerprint, wfs_ros_version
 
@@ -255,6 +256,7 @@ def _metadata(cfg, outputs, params_start, params_stop) -> dict[str, str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    enable_crash_tracebacks()
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(argv)  # --help exits here, before ROS starts
 
