@@ -13,7 +13,9 @@ Interfaces, QoS, policies and the network setup: docs/node.md.
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -33,6 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 from wfs_msgs.msg import WrenchCapacity, WrenchFeasibleSet
@@ -413,13 +416,18 @@ def _error(text: str) -> None:
 
 def main(argv=None) -> int:
     """``wfs_node``: init, spin, shutdown.  Exit code 0, 2 on a startup error, 130 if interrupted
-    while loading the model."""
+    while loading the model.
+
+    SIGINT and SIGTERM only ask :func:`spin` to return (within ``idle_timeout`` or the cycle
+    under way); the context is then shut down on this thread, after the node.  rclpy's own
+    handler would shut the context down from its signal thread while this thread is inside rcl
+    (waiting, taking, publishing)."""
     enable_crash_tracebacks()
     argv = list(sys.argv if argv is None else argv)
     limit_blas_threads()
     with loopback_profile(os.environ) as net_note:  # Fast DDS reads it when the participant is created
         try:
-            rclpy.init(args=argv)
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
             lines = str(exc).strip().splitlines()
             _error(
@@ -438,12 +446,16 @@ def main(argv=None) -> int:
     node.get_logger().info(net_note)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda _signum, _frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     rc = 0
     try:
-        spin(executor, node)
+        spin(executor, node, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for s, handler in previous.items():  # a second signal interrupts the shutdown
+            signal.signal(s, handler)
         for step in (node.close, executor.shutdown, node.destroy_node, rclpy.try_shutdown):
             try:
                 step()
