@@ -78,7 +78,8 @@ def test_model_calls_stay_on_the_worker_thread(tmp_path, monkeypatch):
     from rerun.chunk import RrdReader
 
     import wfs_ros.models
-    from wfs_ros.ros.node import WFSNode, spin
+    from wfs_ros.ros.loop import spin
+    from wfs_ros.ros.node import WFSNode
 
     wrapped = []
     real_load = wfs_ros.models.load_model

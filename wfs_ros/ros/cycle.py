@@ -1,7 +1,7 @@
 """The node's cycles: every input stamp gets exactly one answer.
 
 The subscription callback only puts the message into a newest-only slot.  The node's spin loop
-(:func:`wfs_ros.ros.node.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
+(:func:`wfs_ros.ros.loop.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
 on the same thread: it takes everything stored since the last cycle, answers all but the newest
 at once as superseded (no geometry), and the newest goes through the input layer
 (:mod:`.inputs`), is computed by the capacity engine and answered.  One Python thread does the

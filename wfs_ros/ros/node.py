@@ -5,8 +5,9 @@ Run ``wfs_node --ros-args --params-file config/wfs.yaml`` (after ``colcon build`
 one wfs_msgs/WrenchCapacity answer on ``~/capacity`` with its stamp, and one
 wfs_msgs/WrenchFeasibleSet (the full polytope) on ``~/wfs`` while someone subscribes there.  This module wires the
 parameters (:mod:`.params`) to the capacity engine, the cycles (:mod:`.cycle`), the
-publishers, the ``~/max_force`` service (:mod:`.service`) and ``/diagnostics``
-(:mod:`.diagnostics`); :func:`spin` runs the callbacks and the cycles on one thread.
+endpoints (:mod:`.endpoints`), the ``~/max_force`` service (:mod:`.service`) and ``/diagnostics``
+(:mod:`.diagnostics`); what it builds first is in :mod:`.startup`, and :func:`.loop.spin` runs the
+callbacks and the cycles on one thread.
 Interfaces, QoS, policies and the network setup: docs/node.md.
 """
 
@@ -16,59 +17,34 @@ import os
 import sys
 import time
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import (
-    ConditionReachedException,
-    ExternalShutdownException,
-    ShutdownException,
-    SingleThreadedExecutor,
-    TimeoutException,
-)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
-from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from visualization_msgs.msg import Marker
-from wfs_msgs.msg import WrenchCapacity, WrenchFeasibleSet
 from wfs_msgs.srv import MaxForce
 
 from .. import limit_blas_threads
 from ..conventions import Status
 from ..core.engine import CapacityEngine
-from . import params
-from .cycle import CycleWorker, Item, Outputs, StageTrace
+from . import endpoints, params, startup
+from .cycle import CycleWorker, Item, StageTrace
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
 from .frames import PoseBuffer
 from .inputs import CopyFilter, InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
+from .loop import spin, take
 from .params import StartupError
 from .service import answer_max_force
 from .wrench import WrenchBuffer
 
-#: the QoS policies ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` may set
-QOS_OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY)
-#: keep-last depth of the ~/capacity and ~/wfs publishers: a slow cycle ends with a burst of
-#: superseded answers (input rate x cycle time), which a reliable reader must be able to get
-OUTPUT_DEPTH = 1000
-
-
-def _reliable(depth: int) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _overridable() -> QoSOverridingOptions:
-    return QoSOverridingOptions(policy_kinds=QOS_OVERRIDABLE)
-
 
 class WFSNode(Node):
-    """Parameters -> model and engine -> worker and publishers.  Raises :class:`StartupError`
-    on bad parameters or a bad model."""
+    """Parameters -> model and engine -> worker and endpoints; the callbacks only hand off or
+    answer.  Raises :class:`StartupError` on bad parameters or a bad model."""
 
     def __init__(self, node_name: str = "wfs_node", argv: list | None = None, **kwargs):
         """``argv``: the process' command line, to check that every ``-p NAME:=VALUE`` was applied."""
@@ -85,7 +61,7 @@ class WFSNode(Node):
         except ValueError as exc:
             raise StartupError(f"bad parameters: {exc}") from exc
         t0 = time.perf_counter()
-        self.model = self._load_model(v)
+        self.model = startup.load_model(v, self.side)
         self.model_name = getattr(self.model, "name", str(v["model"]))
         self.engine = CapacityEngine(self.model, cfg.options, directions=cfg.directions, warm=cfg.warm)
         try:
@@ -97,37 +73,30 @@ class WFSNode(Node):
             gate = StampGate(future_tolerance_s=cfg.future_tolerance_s)
         except ValueError as exc:
             raise StartupError(f"bad parameters: {exc}") from exc
-        rerun_mode = self._start_rerun(v, cfg, node_name)
+        self.sink, self.rerun, rerun_mode = startup.start_rerun(
+            v, cfg, node_name, self.get_logger(), on_error=self._on_rerun_error
+        )
         free_engine = None  # the polytope without GH constraints: computed by the worker, logged by rerun
         if self.rerun is not None and v["rerun_unconstrained"]:
             free_engine = CapacityEngine(self.model, cfg.options.with_(constraints="none"), warm=cfg.warm)
 
         self.stats = NodeStats(window_s=5.0)
         # JIT and one cold cycle before any endpoint exists: the first answer is a normal cycle
-        self.warmup_s = self._warm_up(cfg, free_engine)
-        qo = _overridable
-        self.pub_capacity = self.create_publisher(
-            WrenchCapacity, v["capacity_topic"], _reliable(OUTPUT_DEPTH), qos_overriding_options=qo()
-        )
-        self.pub_wfs = self.create_publisher(
-            WrenchFeasibleSet, v["output_topic"], _reliable(OUTPUT_DEPTH), qos_overriding_options=qo()
-        )
-        self.pub_marker = self.create_publisher(Marker, v["marker_topic"], _reliable(10), qos_overriding_options=qo())
-        self.pub_jrf = self.create_publisher(Vector3Stamped, v["jrf_topic"], _reliable(10), qos_overriding_options=qo())
-        self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], _reliable(10))
+        self.warmup_s = startup.warm_up((self.engine, free_engine), self.model, self.model_name, cfg, self.get_logger())
+        outputs = endpoints.create_outputs(self, v)
+        self.pub_capacity, self.pub_wfs = outputs.capacity, outputs.wfs
+        self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], endpoints.reliable(10))
         wrench_topic = str(v["hand_wrench_topic"]).strip()
         self.wrenches = WrenchBuffer(self.resolve_topic_name(wrench_topic)) if wrench_topic else None
         self.poses = self.sub_pose = None
         if v["thorax_pose_topic"]:
             self.poses = PoseBuffer(cfg.base_frame, self.resolve_topic_name(str(v["thorax_pose_topic"])))
-            # best effort: matches reliable and best-effort (motion capture) publishers alike
-            pose_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-            self.sub_pose = self.create_subscription(PoseStamped, v["thorax_pose_topic"], self._on_pose, pose_qos)
+            self.sub_pose = endpoints.create_best_effort_input(self, PoseStamped, v["thorax_pose_topic"], self._on_pose)
         self.worker = CycleWorker(
             self.engine,
             InputPipeline(self.mapper, gate),
             self.stats,
-            Outputs(self.pub_capacity, self.pub_wfs, self.pub_marker, self.pub_jrf),
+            outputs,
             cfg,
             self.get_logger(),
             self.model_name,
@@ -142,45 +111,22 @@ class WFSNode(Node):
         self.diagnostics = Diagnostics(
             f"{self.fqn}: wrench feasible set ({self.side} arm)", self.model_name, self.stats, self.rerun
         )
-        # the input: a reliable subscription (QoS overridable) and, while that one is reliable, a
-        # best-effort one for best-effort publishers; a reliable publisher reaches both, and the
-        # copy filter passes each of its messages once
-        self.copies = CopyFilter()
-        depth = int(v["qos_depth"])
-        self.sub = self.create_subscription(
-            JointState,
-            v["input_topic"],
-            self._on_joint_state,
-            _reliable(depth),
-            qos_overriding_options=qo(),
-            # a best-effort publisher does not match this one (rclpy would warn): the other takes it
-            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda _event: None),
+        self.copies = CopyFilter()  # a reliable publisher's message reaches both input subscriptions
+        self.sub, self.sub_best_effort = endpoints.create_input(
+            self, v["input_topic"], self._on_joint_state, int(v["qos_depth"])
         )
         self.sub_wrench = None
         if self.wrenches is not None:
-            # best effort matches reliable and best-effort F/T publishers alike
-            wq = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-            self.sub_wrench = self.create_subscription(WrenchStamped, wrench_topic, self._on_wrench, wq)
-        self.sub_best_effort = None
-        if self.sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-            be = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=self.sub.qos_profile.depth or depth,
-                reliability=ReliabilityPolicy.BEST_EFFORT,
-            )
-            # raw: a copy of a reliable publisher's message is dropped before it is deserialised
-            self.sub_best_effort = self.create_subscription(
-                JointState, v["input_topic"], self._on_joint_state, be, raw=True
-            )
+            self.sub_wrench = endpoints.create_best_effort_input(self, WrenchStamped, wrench_topic, self._on_wrench)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        o = cfg.options
+        o, q = cfg.options, endpoints.qos_text
         self.get_logger().info(
             f"model {self.model_name} ({len(getattr(self.model, 'muscles', ()))} muscles); constraints "
             f"{o.constraints}, tol {o.tol} N, lp {o.lp}, warm {self.engine.warm}; {self.side} arm; input "
-            f"{self.sub.topic_name} ({self._qos_text(self.sub)}{' + best effort' if self.sub_best_effort else ''})"
-            f" -> {self.pub_capacity.topic_name} ({self._qos_text(self.pub_capacity)}), {self.pub_wfs.topic_name} "
+            f"{self.sub.topic_name} ({q(self.sub)}{' + best effort' if self.sub_best_effort else ''})"
+            f" -> {self.pub_capacity.topic_name} ({q(self.pub_capacity)}), {self.pub_wfs.topic_name} "
             f"in frame {cfg.frame_id}"
             + (f" (thorax pose from {self.sub_pose.topic_name})" if self.sub_pose is not None else "")
             + (f"; hand wrench {self.sub_wrench.topic_name}" if self.sub_wrench is not None else "")
@@ -190,93 +136,14 @@ class WFSNode(Node):
 
     def take_inputs(self) -> int:
         """Takes every message waiting in the input subscriptions' queues, each through the
-        subscription callback (the executor takes one per subscription per wait, ~0.3 ms of
-        Python each: too slow for 1 kHz input); returns how many."""
-        return sum(self._take(sub, self._on_joint_state) for sub in (self.sub, self.sub_best_effort))
+        subscription callback; returns how many."""
+        return sum(take(sub, self._on_joint_state, self.get_logger()) for sub in (self.sub, self.sub_best_effort))
 
     def take_wrenches(self, limit: int = 1000) -> int:
-        """Takes every hand wrench waiting in its subscription's queue into the buffer (as
-        :meth:`take_inputs`); returns how many.  Called right before a cycle, so the wrench stamped
-        like its joint state is there when it arrived."""
-        return self._take(self.sub_wrench, lambda msg, _info: self._on_wrench(msg), limit)
-
-    def _take(self, sub, callback, limit: int | None = None) -> int:
-        """Takes up to ``limit`` (None: all) waiting messages of ``sub`` (None: none) straight from
-        its queue, each to ``callback(msg, info)``."""
-        n = 0
-        while sub is not None and (limit is None or n < limit):
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-            except Exception as exc:  # noqa: BLE001 - e.g. destroyed at shutdown
-                self.get_logger().error(f"take: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
-                break
-            if got is None:
-                break
-            callback(*got)
-            n += 1
-        return n
-
-    @staticmethod
-    def _qos_text(entity) -> str:
-        q = entity.qos_profile
-        hist = f"keep last {q.depth}" if q.history == HistoryPolicy.KEEP_LAST else "keep all"
-        return f"{q.reliability.name.lower()}, {hist}"
-
-    def _warm_up(self, cfg: params.RuntimeConfig, free_engine) -> float:
-        """One cycle at the middle of the model's ranges through the engine(s) and the message
-        builders (numba loads or compiles the kernels, HiGHS and the caches start), then the warm
-        state is dropped: the first input starts cold as before, without the one-off costs."""
-        from .convert import capacity_message, wfs_message
-
-        t0 = time.perf_counter()
-        q = np.mean(np.asarray(self.model.ranges, float), axis=1)
-        for eng in (self.engine, free_engine):
-            if eng is None:
-                continue
-            try:
-                cyc = eng.compute(q)
-                if eng is self.engine:
-                    kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
-                    capacity_message(cyc, 1, jrf_direction=cfg.jrf_direction, **kw)
-                    wfs_message(cyc, 1, model=self.model_name, options=cfg.options, **kw)
-            except Exception as exc:  # noqa: BLE001 - the first input will say what is wrong
-                self.get_logger().warning(f"warm-up cycle failed: {type(exc).__name__}: {exc}")
-            eng.reset()
-            eng.last = None
-        return time.perf_counter() - t0
-
-    def _load_model(self, v: dict):
-        from .. import models
-        from ..models.mirror import for_side
-
-        hand = params.hand_spec(v)
-        try:
-            model = models.load_model(
-                str(v["model"]), forces=str(v["forces"]), hand_point=hand, surrogate=bool(v["model_surrogate"])
-            )
-            return for_side(model, self.side)
-        except Exception as exc:
-            raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
-
-    def _start_rerun(self, v: dict, cfg: params.RuntimeConfig, node_name: str) -> str:
-        """The rerun sink (opt-in) and its logging thread; returns the mode's kind."""
-        from ..sinks.rerun_sink import RerunSink, RerunWorker, parse_rerun_mode
-
-        try:
-            mode = parse_rerun_mode(str(v["rerun"]))
-            self.sink = RerunSink(
-                mode, scale_m_per_n=cfg.marker_scale, jrf_direction=cfg.jrf_direction, recording_name=node_name
-            )
-        except Exception as exc:
-            raise StartupError(f"parameter 'rerun': {exc}") from exc
-        if mode.kind == "serve":
-            self.get_logger().warning(f"rerun gRPC server listening on ALL interfaces: {self.sink.url}")
-        elif mode.kind == "spawn":
-            self.get_logger().warning("rerun viewer spawned: it listens on port 9876 (all interfaces)")
-        if self.sink.enabled:
-            self.rerun = RerunWorker(self.sink, on_error=self._on_rerun_error)
-        return mode.kind
+        """Takes the hand wrenches waiting in their subscription's queue into the buffer; returns
+        how many.  Called right before a cycle, so the wrench stamped like its joint state is there
+        when it arrived."""
+        return take(self.sub_wrench, lambda msg, _info: self._on_wrench(msg), self.get_logger(), limit)
 
     @property
     def config(self) -> params.RuntimeConfig:
@@ -365,46 +232,6 @@ class WFSNode(Node):
                 self.sink.close()
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"rerun close: {exc}")
-
-
-def run_ready(executor, timeout: float | None, limit: int = 1000) -> int:
-    """Runs the callbacks that are ready (at most ``limit``), waiting up to ``timeout`` s (None:
-    no limit) for the first one; returns how many ran (0 on timeout or shutdown)."""
-    n = 0
-    while n < limit:
-        try:
-            handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=timeout)
-        except (TimeoutException, ShutdownException, ConditionReachedException):
-            return n
-        handler()
-        if handler.exception() is not None:
-            raise handler.exception()
-        n += 1
-        timeout = 0.0
-    return n
-
-
-def spin(executor, node: WFSNode, idle_timeout: float = 0.1, stop=None) -> None:
-    """The node's loop, on the calling thread: the ready callbacks (inputs into the slot, the
-    service, the timer, parameters), then one cycle on the newest input; again.  The computation
-    and the ROS work never run at the same time, so no thread waits for the GIL; the inputs that
-    arrive during a cycle wait in the subscriptions' queues (``qos_depth``) and are all taken
-    right after it.  Returns when the context shuts down (or ``stop``, a threading.Event, is set)."""
-    worker = node.worker
-    while executor.context.ok() and not (stop is not None and stop.is_set()):
-        due = worker.due_in()
-        if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
-            run_ready(executor, idle_timeout if due is None else min(due, idle_timeout), limit=1)
-            node.take_inputs()
-            node.take_wrenches()
-            worker.answer_superseded()
-        else:
-            node.take_inputs()  # everything that arrived during the last cycle, at once
-            worker.answer_superseded()
-            run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
-            node.take_inputs()
-            node.take_wrenches()
-            worker.run_pending()
 
 
 def _error(text: str) -> None:

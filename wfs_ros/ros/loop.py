@@ -1,0 +1,74 @@
+"""The node's loop on one thread: ready callbacks, the waiting inputs taken at once, one cycle.
+
+:func:`spin` (called by :func:`wfs_ros.ros.node.main`) alternates the executor's ready callbacks
+with the cycles, so the computation and the ROS work never run at the same time; :func:`take`
+empties a subscription's queue directly (the executor takes one message per subscription per
+wait, ~0.3 ms of Python each: too slow for 1 kHz input).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from rclpy.executors import ConditionReachedException, ShutdownException, TimeoutException
+
+if TYPE_CHECKING:
+    from .node import WFSNode
+
+
+def take(sub, callback, logger, limit: int | None = None) -> int:
+    """Takes up to ``limit`` (None: all) waiting messages of ``sub`` (None: none) straight from
+    its queue, each to ``callback(msg, info)``; returns how many."""
+    n = 0
+    while sub is not None and (limit is None or n < limit):
+        try:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+        except Exception as exc:  # noqa: BLE001 - e.g. destroyed at shutdown
+            logger.error(f"take: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
+            break
+        if got is None:
+            break
+        callback(*got)
+        n += 1
+    return n
+
+
+def run_ready(executor, timeout: float | None, limit: int = 1000) -> int:
+    """Runs the callbacks that are ready (at most ``limit``), waiting up to ``timeout`` s (None:
+    no limit) for the first one; returns how many ran (0 on timeout or shutdown)."""
+    n = 0
+    while n < limit:
+        try:
+            handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=timeout)
+        except (TimeoutException, ShutdownException, ConditionReachedException):
+            return n
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        n += 1
+        timeout = 0.0
+    return n
+
+
+def spin(executor, node: WFSNode, idle_timeout: float = 0.1, stop=None) -> None:
+    """The node's loop, on the calling thread: the ready callbacks (inputs into the slot, the
+    service, the timer, parameters), then one cycle on the newest input; again.  The computation
+    and the ROS work never run at the same time, so no thread waits for the GIL; the inputs that
+    arrive during a cycle wait in the subscriptions' queues (``qos_depth``) and are all taken
+    right after it.  Returns when the context shuts down (or ``stop``, a threading.Event, is set)."""
+    worker = node.worker
+    while executor.context.ok() and not (stop is not None and stop.is_set()):
+        due = worker.due_in()
+        if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
+            run_ready(executor, idle_timeout if due is None else min(due, idle_timeout), limit=1)
+            node.take_inputs()
+            node.take_wrenches()
+            worker.answer_superseded()
+        else:
+            node.take_inputs()  # everything that arrived during the last cycle, at once
+            worker.answer_superseded()
+            run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
+            node.take_inputs()
+            node.take_wrenches()
+            worker.run_pending()

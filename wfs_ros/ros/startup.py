@@ -1,0 +1,70 @@
+"""What the node builds before its endpoints: the model, the rerun sink, one warm-up cycle."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import params
+from .params import StartupError
+
+
+def load_model(v: dict, side: str):
+    """The arm model of the parameter values ``v``, for ``side``; :class:`StartupError` if it
+    cannot be loaded."""
+    from .. import models
+    from ..models.mirror import for_side
+
+    hand = params.hand_spec(v)
+    try:
+        model = models.load_model(
+            str(v["model"]), forces=str(v["forces"]), hand_point=hand, surrogate=bool(v["model_surrogate"])
+        )
+        return for_side(model, side)
+    except Exception as exc:
+        raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
+
+
+def start_rerun(v: dict, cfg: params.RuntimeConfig, node_name: str, logger, on_error):
+    """The rerun sink (opt-in) and its logging thread: ``(sink, worker or None, mode kind)``."""
+    from ..sinks.rerun_sink import RerunSink, RerunWorker, parse_rerun_mode
+
+    try:
+        mode = parse_rerun_mode(str(v["rerun"]))
+        sink = RerunSink(
+            mode, scale_m_per_n=cfg.marker_scale, jrf_direction=cfg.jrf_direction, recording_name=node_name
+        )
+    except Exception as exc:
+        raise StartupError(f"parameter 'rerun': {exc}") from exc
+    if mode.kind == "serve":
+        logger.warning(f"rerun gRPC server listening on ALL interfaces: {sink.url}")
+    elif mode.kind == "spawn":
+        logger.warning("rerun viewer spawned: it listens on port 9876 (all interfaces)")
+    worker = RerunWorker(sink, on_error=on_error) if sink.enabled else None
+    return sink, worker, mode.kind
+
+
+def warm_up(engines, model, model_name: str, cfg: params.RuntimeConfig, logger) -> float:
+    """One cycle at the middle of the model's ranges through the engines (the first one also
+    through the message builders): numba loads or compiles the kernels, HiGHS and the caches
+    start; then the warm state is dropped, so the first input starts cold as before, without the
+    one-off costs.  Returns the seconds it took."""
+    from .convert import capacity_message, wfs_message
+
+    t0 = time.perf_counter()
+    q = np.mean(np.asarray(model.ranges, float), axis=1)
+    for k, eng in enumerate(engines):
+        if eng is None:
+            continue
+        try:
+            cyc = eng.compute(q)
+            if k == 0:
+                kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
+                capacity_message(cyc, 1, jrf_direction=cfg.jrf_direction, **kw)
+                wfs_message(cyc, 1, model=model_name, options=cfg.options, **kw)
+        except Exception as exc:  # noqa: BLE001 - the first input will say what is wrong
+            logger.warning(f"warm-up cycle failed: {type(exc).__name__}: {exc}")
+        eng.reset()
+        eng.last = None
+    return time.perf_counter() - t0
