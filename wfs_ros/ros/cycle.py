@@ -48,8 +48,10 @@ from .convert import (
     wfs_message,
 )
 from .frames import OutputFrame, PoseBuffer, express, resolve
-from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
+from .inputs import InputPipeline, LatestSlot
 from .params import RuntimeConfig
+from .stamps import DUPLICATE, stamp_to_ns
+from .stats import NodeStats
 from .wrench import WrenchBuffer
 
 

@@ -13,7 +13,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ..conventions import Status
-from .inputs import REPLAY_HINT
+from .stamps import REPLAY_HINT
 
 DUPLICATES = "duplicate_not_answered"  # the NodeStats count of inputs with an already answered stamp
 

@@ -1,90 +1,43 @@
-"""The node's input layer and bookkeeping, pure Python (no rclpy): testable without ROS.
+"""The node's input layer, pure Python (no rclpy): testable without ROS.
 
-* :class:`JointMapper` turns a JointState's ``(name, position)`` arrays into the 7 model
-  coordinates (order of :data:`~wfs_ros.conventions.COORDINATES`), or rejects them with the
-  reason.
-* :class:`StampGate` applies the stamp policy (below).
-* :class:`LatestSlot` is the hand-off between the subscription callback and the worker: it
-  keeps the newest message only; older unprocessed ones are returned as *superseded*.
-* :class:`NodeStats` keeps the counts and the rate / latency windows of the diagnostics.
-
-Input policy (what :meth:`JointMapper.map` does), each outcome with a reason string:
-
-========================================  =====================================================
-input                                     outcome
-========================================  =====================================================
-empty ``name`` list                       rejected
-``len(position) != len(name)``            rejected
-an empty name, a duplicated name          rejected (ambiguous message)
-two names mapping to one coordinate       rejected (e.g. ``elv_angle`` and ``elv_angle_r``)
-a coordinate without a mapped name        rejected, the missing coordinates are listed
-extra (unmapped) joints                   ignored (their values are not read)
-NaN / inf in a mapped position            rejected
-mapped angle outside the model range      ``out_of_range='clamp'``: clamped to the range, status
-                                          :data:`CLAMPED`; ``'reject'``: rejected.  Reported
-                                          in both cases (coordinate, value, range in degrees).
-========================================  =====================================================
-
-Joint map: by default every coordinate name maps to itself and ``<name>_r`` maps to it as well
-(MyoArm / MoBL-ARMS right-arm spelling; ``<name>_l`` instead for a left arm, ``side='left'``).  Explicit entries ``"source=coordinate"`` are added
-on top of these defaults and override them for the same source name.
-
-Stamp policy (:class:`StampGate`, per message in arrival order; stamps in integer ns):
-
-* a stamp equal to one already seen (kept: the last ``memory`` stamps) is a *duplicate*: it is
-  dropped and **not answered again** (its stamp already got its one answer); counted.  The
-  first duplicate of a run of them (a run ends with the next accepted stamp) carries
-  ``warn=True`` and a reason that says what happened and what to do: this is what a bag
-  played a second time with its recorded stamps looks like, and ``wfs_play --restamp`` (current
-  stamps, recorded intervals) is the way to replay it.  Further warnings wait at least
-  ``warn_interval_s`` of node clock, so stamps resent one by one do not flood the log.
-* a stamp older than the newest accepted stamp is *out of order*: dropped and answered once
-  with status :data:`STAMP_DROPPED`; when it is more than ``REPLAY_HINT_S`` older, the reason
-  carries the same replay hint.
-* a zero stamp is rejected (an answer could not be matched to its input).
-* a stamp more than ``future_tolerance_s`` ahead of the node clock is *processed* and reported
-  (``future=True``, the reason says by how much).  If the newest accepted stamp was such a
-  future stamp, a later message that is not in the future re-bases the order (it is accepted,
-  with a note) so one bogus stamp cannot lock the node out.
+* :class:`~.joints.JointMapper` (:mod:`.joints`) turns a JointState's ``(name, position)`` arrays
+  into the 7 model coordinates (order of :data:`~wfs_ros.conventions.COORDINATES`), or rejects
+  them with the reason.
+* :class:`~.stamps.StampGate` (:mod:`.stamps`) applies the stamp policy.
+* :class:`InputPipeline` is the whole path of one message, gate then mapping.
+* :class:`LatestSlot` is the hand-off between the subscription callback and the cycles: it
+  keeps the newest message only; older unprocessed ones are returned as *superseded*;
+  :class:`CopyFilter` passes a message that reached both input subscriptions once.
+* :class:`~.stats.NodeStats` (:mod:`.stats`) keeps the counts and the rate / latency windows of
+  the diagnostics.
 
 The stamp policy runs *before* the joint mapping: a message whose contents are rejected still
 used up its stamp (it got its one answer, ``rejected``), so a resend with the same stamp is a
 duplicate.  :class:`InputPipeline` is that whole path (gate, then map) and is what the node
 calls; every :class:`Decision` says whether an answer is due, with which status, and why.
-
-Accounting (:class:`NodeStats`): every received message ends as exactly one of *answered*
-(one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
-stamp: counted as ``duplicate_not_answered``); ``in_flight = received - answered -
-not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
-arrived during one cycle, the gate remembers ``memory`` stamps, the windows are fixed-size.
 """
 
 from __future__ import annotations
 
-import math
 import threading
-import time
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..conventions import COORDINATES, Status
+from ..conventions import Status
+from .joints import OUT_OF_RANGE_POLICIES, SIDE_SUFFIX, InputResult, JointMapper, default_joint_map, parse_joint_map
+from .stamps import DUPLICATE, FUTURE_TOLERANCE_S, REPLAY_HINT, StampGate, StampVerdict, stamp_to_ns
+from .stats import NodeStats
 
 # input statuses
 ACCEPTED = Status.OK
 CLAMPED = Status.INPUT_CLAMPED
 REJECTED = Status.INPUT_REJECTED
 STAMP_DROPPED = Status.STAMP_DROPPED  # out of order: answered once with this status
-DUPLICATE = "duplicate"  # a stamp already answered: not answered again
+SUPERSEDED = Status.SUPERSEDED  # answered without computation: a newer message arrived first
 INPUT_STATUSES = (ACCEPTED, CLAMPED, REJECTED, STAMP_DROPPED, DUPLICATE)
-
-OUT_OF_RANGE_POLICIES = ("clamp", "reject")
-FUTURE_TOLERANCE_S = 1.0  # default: stamps further ahead of the node clock are reported
-REPLAY_HINT_S = 1.0  # an out-of-order stamp this much older than the newest: the replay hint
-REPLAY_HINT = "replay a bag with `wfs_play --restamp` (current stamps, recorded intervals) to get answers again"
 
 __all__ = [
     "ACCEPTED",
@@ -111,244 +64,6 @@ __all__ = [
     "InputPipeline",
     "SUPERSEDED",
 ]
-
-SUPERSEDED = Status.SUPERSEDED  # answered without computation: a newer message arrived first
-
-
-@dataclass(frozen=True)
-class InputResult:
-    """Outcome of mapping one message: ``q`` (7,) rad or ``None`` when rejected."""
-
-    q: np.ndarray | None
-    status: str
-    reason: str
-    clamped: bool = False
-
-    @property
-    def ok(self) -> bool:
-        return self.q is not None
-
-
-@dataclass(frozen=True)
-class StampVerdict:
-    """Outcome of the stamp policy for one message."""
-
-    status: str  # ACCEPTED | STAMP_DROPPED | DUPLICATE | REJECTED
-    reason: str = ""
-    future: bool = False
-    warn: bool = False  # a duplicate to report in the log (the first of a run)
-
-    @property
-    def accepted(self) -> bool:
-        return self.status == ACCEPTED
-
-
-def stamp_to_ns(sec: Any, nanosec: Any) -> int:
-    return int(sec) * 1_000_000_000 + int(nanosec)
-
-
-#: joint-name suffix of each arm side
-SIDE_SUFFIX = {"right": "_r", "left": "_l"}
-
-
-def default_joint_map(coordinates: Sequence[str] = COORDINATES, side: str = "right") -> dict[str, str]:
-    """``{c: c, c + suffix: c}`` for every coordinate; suffix ``_r`` (right) or ``_l`` (left)."""
-    if side not in SIDE_SUFFIX:
-        raise ValueError(f"side must be one of {list(SIDE_SUFFIX)}, got {side!r}")
-    out: dict[str, str] = {}
-    for c in coordinates:
-        out[c] = c
-        out[c + SIDE_SUFFIX[side]] = c
-    return out
-
-
-def parse_joint_map(
-    entries: Iterable[str] | Mapping[str, str] | None, coordinates: Sequence[str] = COORDINATES, side: str = "right"
-) -> dict[str, str]:
-    """Defaults of ``side`` plus explicit ``"source=coordinate"`` entries (or a mapping).  Raises
-    ``ValueError`` with the reason for a malformed entry or an unknown coordinate."""
-    out = default_joint_map(coordinates, side)
-    if entries is None:
-        return out
-    if isinstance(entries, Mapping):
-        pairs = list(entries.items())
-    else:
-        pairs = []
-        for e in entries:
-            if not isinstance(e, str) or e.count("=") != 1:
-                raise ValueError(f"joint_map entry {e!r} must look like 'source_joint=coordinate'")
-            src, dst = (s.strip() for s in e.split("="))
-            pairs.append((src, dst))
-    for src, dst in pairs:
-        if not src:
-            raise ValueError(f"joint_map entry {src!r}={dst!r}: empty source joint name")
-        if dst not in coordinates:
-            raise ValueError(
-                f"joint_map entry {src}={dst}: unknown coordinate {dst!r}; coordinates are {list(coordinates)}"
-            )
-        out[str(src)] = str(dst)
-    return out
-
-
-def _deg(x: float) -> str:
-    return f"{math.degrees(x):.3f}"
-
-
-class JointMapper:
-    """Maps JointState ``(names, positions)`` to the model coordinates (see module doc)."""
-
-    def __init__(
-        self,
-        ranges,
-        joint_map: Mapping[str, str] | None = None,
-        out_of_range: str = "clamp",
-        coordinates: Sequence[str] = COORDINATES,
-        range_slack: float = 1e-9,
-    ):
-        if out_of_range not in OUT_OF_RANGE_POLICIES:
-            raise ValueError(f"out_of_range must be one of {OUT_OF_RANGE_POLICIES}, got {out_of_range!r}")
-        r = np.asarray(ranges, dtype=float)
-        if r.shape != (len(coordinates), 2) or not np.all(np.isfinite(r)) or np.any(r[:, 0] > r[:, 1]):
-            raise ValueError(f"ranges must be a finite ({len(coordinates)}, 2) array with lo <= hi")
-        self.coordinates = tuple(coordinates)
-        self.lo, self.hi = r[:, 0].copy(), r[:, 1].copy()
-        self.joint_map = dict(joint_map) if joint_map is not None else default_joint_map(self.coordinates)
-        self.out_of_range = out_of_range
-        self.slack = float(range_slack)
-        self._index = {c: i for i, c in enumerate(self.coordinates)}
-
-    def map(self, names: Any, positions: Any) -> InputResult:
-        """Never raises: malformed contents become a rejection with the reason."""
-        try:
-            return self._map(names, positions)
-        except Exception as exc:  # noqa: BLE001 - anything unexpected is a rejection, not a crash
-            return InputResult(None, REJECTED, f"malformed joint state: {type(exc).__name__}: {exc}")
-
-    def _map(self, names: Any, positions: Any) -> InputResult:
-        names = list(names) if names is not None else []
-        if not names:
-            return InputResult(None, REJECTED, "empty joint name list")
-        if not all(isinstance(n, str) for n in names):
-            return InputResult(None, REJECTED, "joint names must be strings")
-        pos = np.asarray(list(positions) if positions is not None else [], dtype=float).reshape(-1)
-        if pos.size != len(names):
-            return InputResult(
-                None, REJECTED, f"{pos.size} positions for {len(names)} joint names (lengths must match)"
-            )
-        empty = [i for i, n in enumerate(names) if n == ""]
-        if empty:
-            return InputResult(None, REJECTED, f"empty joint name at index {empty[0]}")
-        seen: dict[str, int] = {}
-        for i, n in enumerate(names):
-            if n in seen:
-                return InputResult(None, REJECTED, f"duplicate joint name {n!r} (indices {seen[n]} and {i})")
-            seen[n] = i
-        src_of: dict[str, str] = {}
-        q = np.full(len(self.coordinates), np.nan)
-        for i, n in enumerate(names):
-            c = self.joint_map.get(n)
-            if c is None:
-                continue  # an extra joint: ignored
-            if c in src_of:
-                return InputResult(None, REJECTED, f"joints {src_of[c]!r} and {n!r} both map to coordinate {c!r}")
-            src_of[c] = n
-            q[self._index[c]] = pos[i]
-        missing = [c for c in self.coordinates if c not in src_of]
-        if missing:
-            return InputResult(
-                None,
-                REJECTED,
-                f"missing coordinate(s) {missing} (no joint name maps to them; "
-                f"got {names[:12]}{' ...' if len(names) > 12 else ''})",
-            )
-        bad = [c for c in self.coordinates if not math.isfinite(q[self._index[c]])]
-        if bad:
-            return InputResult(None, REJECTED, f"non-finite position for {bad} (joints {[src_of[c] for c in bad]})")
-        out = np.flatnonzero((q < self.lo - self.slack) | (q > self.hi + self.slack))
-        if out.size:
-            parts = [
-                f"{self.coordinates[i]}={_deg(q[i])} deg outside [{_deg(self.lo[i])}, {_deg(self.hi[i])}]" for i in out
-            ]
-            if self.out_of_range == "reject":
-                return InputResult(None, REJECTED, "out of range: " + "; ".join(parts))
-            q = np.clip(q, self.lo, self.hi)
-            return InputResult(q, CLAMPED, "clamped to the model range: " + "; ".join(parts), clamped=True)
-        return InputResult(np.clip(q, self.lo, self.hi), ACCEPTED, "ok")
-
-
-class StampGate:
-    """The stamp policy of the module doc.  Call :meth:`check` in arrival order."""
-
-    def __init__(self, future_tolerance_s: float = FUTURE_TOLERANCE_S, memory: int = 4096, warn_interval_s=10.0):
-        if not (future_tolerance_s >= 0 and math.isfinite(future_tolerance_s)):
-            raise ValueError("future_tolerance_s must be finite and >= 0")
-        self.future_tol_ns = int(round(future_tolerance_s * 1e9))
-        self.warn_interval_ns = int(round(float(warn_interval_s) * 1e9))
-        self.duplicates = 0  # all duplicates seen
-        self._dup_run = 0  # duplicates since the last accepted stamp
-        self._last_warn_ns: int | None = None
-        self.newest: int | None = None
-        self._newest_future = False
-        self._seen: set[int] = set()
-        self._order: deque[int] = deque()
-        self._memory = max(1, int(memory))
-
-    def _remember(self, s: int) -> None:
-        self._seen.add(s)
-        self._order.append(s)
-        while len(self._order) > self._memory:
-            self._seen.discard(self._order.popleft())
-
-    def check(self, stamp_ns: int, now_ns: int) -> StampVerdict:
-        try:
-            s, now = int(stamp_ns), int(now_ns)
-        except Exception as exc:  # noqa: BLE001
-            return StampVerdict(REJECTED, f"invalid stamp: {exc}")
-        if s <= 0:
-            return StampVerdict(
-                REJECTED, "header.stamp is zero (or negative): an answer could not be matched to its input"
-            )
-        if s in self._seen:
-            return self._duplicate(s, now)
-        future = s - now > self.future_tol_ns
-        note = ""
-        if self.newest is not None and s < self.newest:
-            if self._newest_future and not future:
-                note = f"; order re-based: the previous newest stamp {self.newest} ns was ahead of the node clock"
-            else:
-                self._remember(s)
-                back = self.newest - s
-                hint = f" (stamps went back in time: {REPLAY_HINT})" if back > REPLAY_HINT_S * 1e9 else ""
-                return StampVerdict(
-                    STAMP_DROPPED,
-                    f"out of order: stamp {s} ns older than the newest accepted {self.newest} ns by "
-                    f"{back * 1e-9:.6f} s{hint}",
-                )
-        self._remember(s)
-        self.newest = s
-        self._dup_run = 0
-        self._newest_future = future
-        reason = ""
-        if future:
-            reason = f"stamp {(s - now) * 1e-9:.3f} s ahead of the node clock (processed)"
-        return StampVerdict(ACCEPTED, (reason + note).lstrip("; "), future=future)
-
-    def _duplicate(self, s: int, now: int) -> StampVerdict:
-        self.duplicates += 1
-        self._dup_run += 1
-        first = self._dup_run == 1
-        quiet = self._last_warn_ns is not None and 0 <= now - self._last_warn_ns < self.warn_interval_ns
-        if first and not quiet:
-            self._last_warn_ns = now
-            return StampVerdict(
-                DUPLICATE,
-                f"input stamp {s} ns was already answered, so it is not answered again (each stamp gets one "
-                f"answer): if these are recorded stamps played a second time, no answers will follow; "
-                f"{REPLAY_HINT} ({self.duplicates} duplicate input(s) so far; counted in the diagnostics as "
-                "duplicate_not_answered)",
-                warn=True,
-            )
-        return StampVerdict(DUPLICATE, f"duplicate stamp {s} ns (already answered)")
 
 
 @dataclass(frozen=True)
@@ -491,99 +206,3 @@ class CopyFilter:
         while len(self._order) > self._memory:
             self._seen.discard(self._order.popleft())
         return False
-
-
-class NodeStats:
-    """Counts by status, the accounting of every received message and sliding windows for the
-    diagnostics (thread-safe).  See the module doc for ``in_flight``."""
-
-    def __init__(self, window_s: float = 5.0, latency_window: int = 1000):
-        self._lock = threading.Lock()
-        self.window_s = float(window_s)
-        self.received = 0
-        self.answered = 0
-        self.not_answered = 0
-        self.counts: dict[str, int] = {}
-        self._rx: deque[float] = deque()
-        self._tx: deque[float] = deque()
-        self._lat: deque[float] = deque(maxlen=latency_window)
-        self._compute: deque[float] = deque(maxlen=latency_window)
-        self._stage: dict[str, deque] = {}
-        self._maxlen = latency_window
-
-    def _trim(self, dq: deque, now: float) -> None:
-        while dq and dq[0] < now - self.window_s:
-            dq.popleft()
-
-    def on_receive(self, now: float | None = None) -> None:
-        now = time.monotonic() if now is None else now
-        with self._lock:
-            self.received += 1
-            self._rx.append(now)
-            self._trim(self._rx, now)
-
-    def count(self, status: str, n: int = 1) -> None:
-        """A count that is not an answer (e.g. ``future_stamp``, ``recovered``)."""
-        with self._lock:
-            self.counts[status] = self.counts.get(status, 0) + n
-
-    def on_not_answered(self, reason: str) -> None:
-        """A received message that gets no answer (a duplicate stamp)."""
-        with self._lock:
-            self.not_answered += 1
-            self.counts[reason] = self.counts.get(reason, 0) + 1
-
-    def on_stage(self, name: str, seconds: float) -> None:
-        """Time of one part of a cycle (``overhead``: the cycle's time outside the capacity core)."""
-        with self._lock:
-            dq = self._stage.get(name)
-            if dq is None:
-                dq = self._stage[name] = deque(maxlen=self._maxlen)
-            dq.append(float(seconds))
-
-    def on_answer(
-        self,
-        status: str,
-        computed: bool,
-        latency_s: float | None = None,
-        compute_s: float | None = None,
-        now: float | None = None,
-    ) -> None:
-        now = time.monotonic() if now is None else now
-        with self._lock:
-            self.answered += 1
-            self.counts[status] = self.counts.get(status, 0) + 1
-            if computed:
-                self._tx.append(now)
-                self._trim(self._tx, now)
-                if latency_s is not None and math.isfinite(latency_s):
-                    self._lat.append(latency_s)
-                if compute_s is not None and math.isfinite(compute_s):
-                    self._compute.append(compute_s)
-
-    def snapshot(self, now: float | None = None) -> dict:
-        now = time.monotonic() if now is None else now
-        with self._lock:
-            self._trim(self._rx, now)
-            self._trim(self._tx, now)
-            lat = np.array(self._lat) if self._lat else np.zeros(0)
-            comp = np.array(self._compute) if self._compute else np.zeros(0)
-
-            def pct(a, p):
-                return float(np.percentile(a, p)) if len(a) else float("nan")
-
-            stages = {k: (pct(np.array(v), 50), pct(np.array(v), 99)) for k, v in self._stage.items()}
-            return {
-                "received": self.received,
-                "answered": self.answered,
-                "not_answered": self.not_answered,
-                "in_flight": self.received - self.answered - self.not_answered,
-                "input_rate_hz": len(self._rx) / self.window_s,
-                "output_rate_hz": len(self._tx) / self.window_s,
-                "latency_p50_s": pct(lat, 50),
-                "latency_p99_s": pct(lat, 99),
-                "compute_p50_s": pct(comp, 50),
-                "compute_p99_s": pct(comp, 99),
-                "stages": stages,
-                "counts": dict(self.counts),
-            }

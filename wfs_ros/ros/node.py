@@ -35,10 +35,13 @@ from .cycle import CycleWorker, Item, StageTrace
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
 from .frames import PoseBuffer
-from .inputs import CopyFilter, InputPipeline, JointMapper, NodeStats, StampGate, parse_joint_map
+from .inputs import CopyFilter, InputPipeline
+from .joints import JointMapper, parse_joint_map
 from .loop import spin, take
 from .params import StartupError
 from .service import answer_max_force
+from .stamps import StampGate
+from .stats import NodeStats
 from .wrench import WrenchBuffer
 
 

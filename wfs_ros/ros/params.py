@@ -15,7 +15,8 @@ from ..conventions import CONSTRAINT_MODES, COORDINATES, FORCE_MODELS, NAMED_DIR
 from ..core.frames import FrameError, RigidTransform
 from ..core.problem import WFSOptions
 from ..lp import BACKENDS
-from .inputs import FUTURE_TOLERANCE_S, OUT_OF_RANGE_POLICIES, SIDE_SUFFIX
+from .joints import OUT_OF_RANGE_POLICIES, SIDE_SUFFIX
+from .stamps import FUTURE_TOLERANCE_S
 from .wrench import WRENCH_TOLERANCE_S
 
 OPTIONS = WFSOptions()  # defaults of the capacity parameters

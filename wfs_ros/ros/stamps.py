@@ -1,0 +1,127 @@
+"""The stamp policy: which input stamps get an answer, and with which status (no rclpy).
+
+Stamp policy (:class:`StampGate`, per message in arrival order; stamps in integer ns):
+
+* a stamp equal to one already seen (kept: the last ``memory`` stamps) is a *duplicate*: it is
+  dropped and **not answered again** (its stamp already got its one answer); counted.  The
+  first duplicate of a run of them (a run ends with the next accepted stamp) carries
+  ``warn=True`` and a reason that says what happened and what to do: this is what a bag
+  played a second time with its recorded stamps looks like, and ``wfs_play --restamp`` (current
+  stamps, recorded intervals) is the way to replay it.  Further warnings wait at least
+  ``warn_interval_s`` of node clock, so stamps resent one by one do not flood the log.
+* a stamp older than the newest accepted stamp is *out of order*: dropped and answered once
+  with status ``Status.STAMP_DROPPED``; when it is more than ``REPLAY_HINT_S`` older, the reason
+  carries the same replay hint.
+* a zero stamp is rejected (an answer could not be matched to its input).
+* a stamp more than ``future_tolerance_s`` ahead of the node clock is *processed* and reported
+  (``future=True``, the reason says by how much).  If the newest accepted stamp was such a
+  future stamp, a later message that is not in the future re-bases the order (it is accepted,
+  with a note) so one bogus stamp cannot lock the node out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+from ..conventions import Status
+
+DUPLICATE = "duplicate"  # a stamp already answered: not answered again (no message status)
+FUTURE_TOLERANCE_S = 1.0  # default: stamps further ahead of the node clock are reported
+REPLAY_HINT_S = 1.0  # an out-of-order stamp this much older than the newest: the replay hint
+REPLAY_HINT = "replay a bag with `wfs_play --restamp` (current stamps, recorded intervals) to get answers again"
+
+
+@dataclass(frozen=True)
+class StampVerdict:
+    """Outcome of the stamp policy for one message."""
+
+    status: str  # Status.OK | Status.STAMP_DROPPED | DUPLICATE | Status.INPUT_REJECTED
+    reason: str = ""
+    future: bool = False
+    warn: bool = False  # a duplicate to report in the log (the first of a run)
+
+    @property
+    def accepted(self) -> bool:
+        return self.status == Status.OK
+
+
+def stamp_to_ns(sec: Any, nanosec: Any) -> int:
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+class StampGate:
+    """The stamp policy of the module doc.  Call :meth:`check` in arrival order."""
+
+    def __init__(self, future_tolerance_s: float = FUTURE_TOLERANCE_S, memory: int = 4096, warn_interval_s=10.0):
+        if not (future_tolerance_s >= 0 and math.isfinite(future_tolerance_s)):
+            raise ValueError("future_tolerance_s must be finite and >= 0")
+        self.future_tol_ns = int(round(future_tolerance_s * 1e9))
+        self.warn_interval_ns = int(round(float(warn_interval_s) * 1e9))
+        self.duplicates = 0  # all duplicates seen
+        self._dup_run = 0  # duplicates since the last accepted stamp
+        self._last_warn_ns: int | None = None
+        self.newest: int | None = None
+        self._newest_future = False
+        self._seen: set[int] = set()
+        self._order: deque[int] = deque()
+        self._memory = max(1, int(memory))
+
+    def _remember(self, s: int) -> None:
+        self._seen.add(s)
+        self._order.append(s)
+        while len(self._order) > self._memory:
+            self._seen.discard(self._order.popleft())
+
+    def check(self, stamp_ns: int, now_ns: int) -> StampVerdict:
+        try:
+            s, now = int(stamp_ns), int(now_ns)
+        except Exception as exc:  # noqa: BLE001
+            return StampVerdict(Status.INPUT_REJECTED, f"invalid stamp: {exc}")
+        if s <= 0:
+            return StampVerdict(
+                Status.INPUT_REJECTED, "header.stamp is zero (or negative): an answer could not be matched to its input"
+            )
+        if s in self._seen:
+            return self._duplicate(s, now)
+        future = s - now > self.future_tol_ns
+        note = ""
+        if self.newest is not None and s < self.newest:
+            if self._newest_future and not future:
+                note = f"; order re-based: the previous newest stamp {self.newest} ns was ahead of the node clock"
+            else:
+                self._remember(s)
+                back = self.newest - s
+                hint = f" (stamps went back in time: {REPLAY_HINT})" if back > REPLAY_HINT_S * 1e9 else ""
+                return StampVerdict(
+                    Status.STAMP_DROPPED,
+                    f"out of order: stamp {s} ns older than the newest accepted {self.newest} ns by "
+                    f"{back * 1e-9:.6f} s{hint}",
+                )
+        self._remember(s)
+        self.newest = s
+        self._dup_run = 0
+        self._newest_future = future
+        reason = ""
+        if future:
+            reason = f"stamp {(s - now) * 1e-9:.3f} s ahead of the node clock (processed)"
+        return StampVerdict(Status.OK, (reason + note).lstrip("; "), future=future)
+
+    def _duplicate(self, s: int, now: int) -> StampVerdict:
+        self.duplicates += 1
+        self._dup_run += 1
+        first = self._dup_run == 1
+        quiet = self._last_warn_ns is not None and 0 <= now - self._last_warn_ns < self.warn_interval_ns
+        if first and not quiet:
+            self._last_warn_ns = now
+            return StampVerdict(
+                DUPLICATE,
+                f"input stamp {s} ns was already answered, so it is not answered again (each stamp gets one "
+                f"answer): if these are recorded stamps played a second time, no answers will follow; "
+                f"{REPLAY_HINT} ({self.duplicates} duplicate input(s) so far; counted in the diagnostics as "
+                "duplicate_not_answered)",
+                warn=True,
+            )
+        return StampVerdict(DUPLICATE, f"duplicate stamp {s} ns (already answered)")

@@ -1,0 +1,113 @@
+"""The node's counters and sliding windows for the diagnostics (thread-safe, no rclpy).
+
+Accounting (:class:`NodeStats`): every received message ends as exactly one of *answered*
+(one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
+stamp: counted as ``duplicate_not_answered``); ``in_flight = received - answered -
+not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
+arrived during one cycle, the gate remembers ``memory`` stamps, the windows are fixed-size.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+
+class NodeStats:
+    """Counts by status, the accounting of every received message and sliding windows for the
+    diagnostics (thread-safe).  See the module doc for ``in_flight``."""
+
+    def __init__(self, window_s: float = 5.0, latency_window: int = 1000):
+        self._lock = threading.Lock()
+        self.window_s = float(window_s)
+        self.received = 0
+        self.answered = 0
+        self.not_answered = 0
+        self.counts: dict[str, int] = {}
+        self._rx: deque[float] = deque()
+        self._tx: deque[float] = deque()
+        self._lat: deque[float] = deque(maxlen=latency_window)
+        self._compute: deque[float] = deque(maxlen=latency_window)
+        self._stage: dict[str, deque] = {}
+        self._maxlen = latency_window
+
+    def _trim(self, dq: deque, now: float) -> None:
+        while dq and dq[0] < now - self.window_s:
+            dq.popleft()
+
+    def on_receive(self, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self.received += 1
+            self._rx.append(now)
+            self._trim(self._rx, now)
+
+    def count(self, status: str, n: int = 1) -> None:
+        """A count that is not an answer (e.g. ``future_stamp``, ``recovered``)."""
+        with self._lock:
+            self.counts[status] = self.counts.get(status, 0) + n
+
+    def on_not_answered(self, reason: str) -> None:
+        """A received message that gets no answer (a duplicate stamp)."""
+        with self._lock:
+            self.not_answered += 1
+            self.counts[reason] = self.counts.get(reason, 0) + 1
+
+    def on_stage(self, name: str, seconds: float) -> None:
+        """Time of one part of a cycle (``overhead``: the cycle's time outside the capacity core)."""
+        with self._lock:
+            dq = self._stage.get(name)
+            if dq is None:
+                dq = self._stage[name] = deque(maxlen=self._maxlen)
+            dq.append(float(seconds))
+
+    def on_answer(
+        self,
+        status: str,
+        computed: bool,
+        latency_s: float | None = None,
+        compute_s: float | None = None,
+        now: float | None = None,
+    ) -> None:
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self.answered += 1
+            self.counts[status] = self.counts.get(status, 0) + 1
+            if computed:
+                self._tx.append(now)
+                self._trim(self._tx, now)
+                if latency_s is not None and math.isfinite(latency_s):
+                    self._lat.append(latency_s)
+                if compute_s is not None and math.isfinite(compute_s):
+                    self._compute.append(compute_s)
+
+    def snapshot(self, now: float | None = None) -> dict:
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self._trim(self._rx, now)
+            self._trim(self._tx, now)
+            lat = np.array(self._lat) if self._lat else np.zeros(0)
+            comp = np.array(self._compute) if self._compute else np.zeros(0)
+
+            def pct(a, p):
+                return float(np.percentile(a, p)) if len(a) else float("nan")
+
+            stages = {k: (pct(np.array(v), 50), pct(np.array(v), 99)) for k, v in self._stage.items()}
+            return {
+                "received": self.received,
+                "answered": self.answered,
+                "not_answered": self.not_answered,
+                "in_flight": self.received - self.answered - self.not_answered,
+                "input_rate_hz": len(self._rx) / self.window_s,
+                "output_rate_hz": len(self._tx) / self.window_s,
+                "latency_p50_s": pct(lat, 50),
+                "latency_p99_s": pct(lat, 99),
+                "compute_p50_s": pct(comp, 50),
+                "compute_p99_s": pct(comp, 99),
+                "stages": stages,
+                "counts": dict(self.counts),
+            }
