@@ -87,9 +87,9 @@ def main(argv=None):
     if not a.no_opensim:
         osim = default_osim_path()
         try:
-            from wfs_ros.models import opensim_model
+            from wfs_ros.models.opensim_import import import_opensim
 
-            opensim_model._import_opensim()
+            import_opensim()
         except ImportError as exc:
             print(f"(skipping OpenSim backend: {exc})")
         else:

@@ -37,9 +37,9 @@ if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
 # child process started later in the session.  Import it once here through the backend's wrapper,
 # which restores the environment; later `import opensim` / importorskip are then cache hits.
 try:
-    from wfs_ros.models.opensim_model import _import_opensim
+    from wfs_ros.models.opensim_import import import_opensim
 
-    _import_opensim()
+    import_opensim()
 except ImportError:
     pass
 

@@ -80,6 +80,9 @@ import numpy as np
 
 from ..conventions import COORDINATES, FORCE_MODELS, N_COORDS
 from .base import R_WORLD_FROM_OSIM, ArmModel, ArmState, ModelError, glenoid_frame, parse_hand_point
+from .opensim_import import quiet_opensim
+from .opensim_paths import c_jrf_paths, fd_length_jacobian
+from .opensim_topology import read_bodies, read_coordinates
 
 #: Default hand point, in the frame of the hand body (metres): the centre of the third
 #: metacarpophalangeal (MCP3) joint.  MoBL-ARMS has a single rigid hand body and no finger
@@ -90,83 +93,7 @@ from .base import R_WORLD_FROM_OSIM, ArmModel, ArmState, ModelError, glenoid_fra
 #: 0.007377) + thirdmc_r -> 3proxph_r (0.00024, -0.02629, 0.001778) in that frame.
 DEFAULT_HAND_POINT = np.array([0.000717, -0.065529, 0.009155])
 
-#: Bodies lighter than this (kg) and without muscle attachments are "phantom" bodies.
-PHANTOM_MASS = 1e-3
-
 SKELETON_POINTS = ("thorax", "sc", "gh", "elbow", "wrist", "hand")
-
-
-def _import_opensim():
-    """``import opensim`` without its side effect on the process environment: on Linux its
-    ``__init__`` replaces ``LD_LIBRARY_PATH`` by ``PATH``, which breaks every child process
-    started afterwards that needs the venv's shared libraries (rclpy's, for one)."""
-    import os
-
-    saved = {k: os.environ.get(k) for k in ("LD_LIBRARY_PATH", "PATH", "DYLD_LIBRARY_PATH")}
-    try:
-        import opensim as osim
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return osim
-
-
-def _quiet_opensim():
-    osim = _import_opensim()
-
-    # OpenSim logs every missing geometry mesh at "warn" level and writes ./opensim.log.
-    try:
-        osim.Logger.setLevelString("error")
-        osim.Logger.removeFileSink()
-    except Exception:  # noqa: BLE001  # pragma: no cover - very old OpenSim without Logger
-        pass
-    return osim
-
-
-_POS = np.array([-1.5, -0.5, 0.5, 1.5])  # interval mid-points of the samples -2..2 (units of h)
-
-
-def _robust_derivative(l: np.ndarray, h: float, thr: float) -> tuple[np.ndarray, np.ndarray]:
-    """Derivative at the middle column of samples l (n x 5) at -2h..2h, jump-robust.
-
-    The four interval slopes of a smooth length vary linearly (curvature); a jump of the
-    length in one interval shows as a spike.  Rows whose slopes have second differences
-    <= ``thr`` get the fourth-order central stencil.  Otherwise the interval whose removal
-    leaves the most linear slopes is taken as the jump and a one-sided stencil on the points
-    beyond it is used; if even the best removal leaves a residual > ``thr`` (several jumps)
-    the row is marked unreliable and the median slope is returned.
-    """
-    d = (l[:, 0] - 8 * l[:, 1] + 8 * l[:, 3] - l[:, 4]) / (12 * h)
-    slopes = np.diff(l, axis=1) / h
-    unreliable = np.zeros(l.shape[0], dtype=bool)
-    for i in np.flatnonzero(np.abs(np.diff(slopes, 2, axis=1)).max(axis=1) > thr):
-        a, b, c, dd, ee = l[i]
-        res = []
-        for k in range(4):
-            p, v = np.delete(_POS, k), np.delete(slopes[i], k)
-            res.append(abs(v[1] - (v[0] + (v[2] - v[0]) * (p[1] - p[0]) / (p[2] - p[0]))))
-        k = int(np.argmin(res))
-        if res[k] > thr:
-            unreliable[i] = True
-            d[i] = np.median(slopes[i])
-            continue
-        d[i] = {
-            0: (-2 * b - 3 * c + 6 * dd - ee) / (6 * h),  # jump in [-2h,-h]: points -h..2h
-            1: (-3 * c + 4 * dd - ee) / (2 * h),  # jump in [-h,0]: points 0, h, 2h
-            2: (3 * c - 4 * b + a) / (2 * h),  # jump in [0,h]: points 0, -h, -2h
-            3: (a - 6 * b + 3 * c + 2 * dd) / (6 * h),  # jump in [h,2h]: points -2h..h
-        }[k]
-    return d, unreliable
-
-
-class _Coupler:
-    __slots__ = ("dep", "indep", "func", "scale")
-
-    def __init__(self, dep: int, indep: list[int], func, scale: float):
-        self.dep, self.indep, self.func, self.scale = dep, indep, func, scale
 
 
 class OpenSimArmModel(ArmModel):
@@ -190,7 +117,7 @@ class OpenSimArmModel(ArmModel):
     #: finite-difference step of L (rad).  Path lengths through ellipsoid wraps carry up to
     #: ~4e-8 m of solver noise in MoBL-ARMS (e.g. TMIN at high elevation), so a 1e-5 step would
     #: give ~1e-3 m/rad (1 mm) noise in L; with 1e-3 and a fourth-order stencil the noise is a
-    #: few 1e-5 m/rad and the truncation error negligible (tests/test_opensim.py).
+    #: few 1e-5 m/rad and the truncation error negligible (tests/models/test_opensim.py).
     fd_step = 1e-3
 
     def __init__(self, path, forces: str = "constant", hand_point=None, landmarks=None):
@@ -203,153 +130,40 @@ class OpenSimArmModel(ArmModel):
         if not self.path.is_file():
             raise ModelError(f"model file not found: {self.path}")
         self.name = self.path.stem
-        self._osim = osim = _quiet_opensim()
+        self._osim = osim = quiet_opensim()
         try:
             self._model = osim.Model(str(self.path))
             self._state = self._model.initSystem()
         except Exception as exc:  # OpenSim raises RuntimeError with its own message
             raise ModelError(f"OpenSim cannot load {self.path}: {exc}") from exc
-        m, s = self._model, self._state
-        self._setup_coordinates(m, s)
-        self._setup_bodies(m, s, hand_point)
+        m = self._model
+        self._setup_coordinates(m)
+        self._setup_bodies(m, hand_point)
         self._setup_muscles(m)
         self._landmarks = self._resolve_landmarks(landmarks)
         self._gravity = np.array([m.getGravity().get(i) for i in range(3)])
         self._reaction_model = None
 
     # ------------------------------------------------------------------ setup
-    def _setup_coordinates(self, m, s):
-        osim = self._osim
-        cs = m.getCoordinateSet()
-        self._coords = [cs.get(i) for i in range(cs.getSize())]
-        self._full_names = tuple(c.getName() for c in self._coords)
-        index = {n: i for i, n in enumerate(self._full_names)}
-        missing = [c for c in COORDINATES if c not in index]
-        if missing:
-            raise ModelError(f"{self.path.name}: missing independent coordinates {missing}")
-        self._indep = np.array([index[c] for c in COORDINATES])
-        couplers: dict[int, _Coupler] = {}
-        for k in range(m.getConstraintSet().getSize()):
-            con = m.getConstraintSet().get(k)
-            cc = osim.CoordinateCouplerConstraint.safeDownCast(con)
-            if cc is None:
-                continue
-            if not con.get_isEnforced():
-                continue
-            dep = cc.getDependentCoordinateName()
-            names = cc.getIndependentCoordinateNames()
-            indep = [names.get(i) for i in range(names.getSize())]
-            unknown = [n for n in [dep, *indep] if n not in index]
-            if unknown:
-                raise ModelError(f"{self.path.name}: coupler {cc.getName()} names unknown coordinates {unknown}")
-            scale = osim.PropertyHelper.getValueDouble(cc.getPropertyByName("scale_factor"))
-            couplers[index[dep]] = _Coupler(index[dep], [index[n] for n in indep], cc.getFunction(), scale)
-        for name in COORDINATES:
-            if index[name] in couplers:
-                raise ModelError(f"{self.path.name}: coordinate {name} is driven by a coupler, expected independent")
-        # evaluation order: a coupler after the couplers of its independent coordinates
-        order, done = [], set(int(i) for i in range(len(self._coords)) if i not in couplers)
-        pending = dict(couplers)
-        while pending:
-            ready = [d for d, c in pending.items() if all(i in done for i in c.indep)]
-            if not ready:
-                raise ModelError(f"{self.path.name}: cyclic coordinate couplers {sorted(pending)}")
-            for d in ready:
-                order.append(pending.pop(d))
-                done.add(d)
-        self._couplers = order
-        free = [i for i in range(len(self._coords)) if i not in couplers and i not in set(self._indep.tolist())]
-        # Other free coordinates are held at their default value (locked ones at their value).
-        self._q_default = np.array([c.getDefaultValue() for c in self._coords])
-        self._extra_free = free
+    def _setup_coordinates(self, m):
+        c = read_coordinates(self._osim, m, self.path.name)
+        self._coords, self._full_names, self._indep = c.coords, c.full_names, c.indep
+        self._couplers, self._q_default, self._extra_free = c.couplers, c.q_default, c.extra_free
         self.coordinates = COORDINATES
-        self.ranges = np.array([[self._coords[i].getRangeMin(), self._coords[i].getRangeMax()] for i in self._indep])
+        self.ranges = c.ranges
 
-    def _joint_of_coordinate(self, name):
-        for j in self._model.getJointSet():
-            for k in range(j.numCoordinates()):
-                if j.get_coordinates(k).getName() == name:
-                    return j
-        raise ModelError(f"{self.path.name}: no joint owns coordinate {name}")
-
-    def _setup_bodies(self, m, s, hand_point):
-        bodies = {b.getName(): b for b in m.getBodySet()}
-        self._bodies = bodies
-        joints = list(m.getJointSet())
-        parent_of = {}  # child body name -> (joint, parent body name or None for ground)
-        for j in joints:
-            cb = j.getChildFrame().findBaseFrame().getName()
-            pb = j.getParentFrame().findBaseFrame().getName()
-            parent_of[cb] = (j, pb if pb in bodies else None)
-        self._parent_of = parent_of
-        # --- GH joint and distal chain D
-        sh0 = self._joint_of_coordinate("elv_angle")
-        root = sh0.getParentFrame().findBaseFrame().getName()
-        if root not in bodies:
-            raise ModelError(f"{self.path.name}: elv_angle joint hangs from ground; no scapula")
-        attached = self._muscle_attachment_bodies(m)
-        while (
-            root in parent_of
-            and parent_of[root][1] is not None
-            and bodies[root].getMass() < PHANTOM_MASS
-            and root not in attached
-        ):
-            up = parent_of[root][1]
-            if bodies[up].getMass() < PHANTOM_MASS and up not in attached:
-                root = up
-            else:
-                break
-        # root is now the first body below the scapula on the GH side (scapphant), unless the
-        # elv_angle joint hangs from a massive body directly: then the child of that joint.
-        if bodies[root].getMass() >= PHANTOM_MASS or root in attached:
-            root = sh0.getChildFrame().findBaseFrame().getName()
-        self._gh_joint, self._scapula = parent_of[root][0], parent_of[root][1]
-        children: dict[str, list[str]] = {}
-        for cb, (_, pb) in parent_of.items():
-            children.setdefault(pb, []).append(cb)
-        distal, stack = set(), [root]
-        while stack:
-            b = stack.pop()
-            distal.add(b)
-            stack.extend(children.get(b, []))
-        self._distal = frozenset(distal)
-        self._gh_root = root
-        # --- named joints for the skeleton
-        clav_joint = None
-        b = self._scapula
-        while b is not None and b in parent_of:
-            jb, pb = parent_of[b]
-            if pb is None:
-                clav_joint = jb
-                break
-            b = pb
-        if clav_joint is None:
-            raise ModelError(f"{self.path.name}: cannot find the joint of the shoulder girdle to ground")
-        self._sc_joint = clav_joint
-        self._elbow_joint = self._joint_of_coordinate("elbow_flexion")
-        self._wrist_joint = self._joint_of_coordinate("deviation")
-        # --- hand body: follow single children from the wrist joint to the leaf
-        hb = self._wrist_joint.getChildFrame().findBaseFrame().getName()
-        while len(children.get(hb, [])) == 1:
-            hb = children[hb][0]
-        body_name, point = parse_hand_point(hand_point, hb, DEFAULT_HAND_POINT)
-        if body_name not in bodies:
+    def _setup_bodies(self, m, hand_point):
+        b = read_bodies(m, self.path.name)
+        self._bodies, self._parent_of = b.bodies, b.parent_of
+        self._gh_joint, self._scapula, self._gh_root, self._distal = b.gh_joint, b.scapula, b.gh_root, b.distal
+        self._sc_joint, self._elbow_joint, self._wrist_joint = b.sc_joint, b.elbow_joint, b.wrist_joint
+        body_name, point = parse_hand_point(hand_point, b.hand_leaf, DEFAULT_HAND_POINT)
+        if body_name not in b.bodies:
             raise ModelError(f"hand_point body {body_name!r} not in {self.path.name}")
         self.hand_body = body_name
         self.hand_point = point
         self._hand_station = self._osim.Vec3(*point.tolist())
-        self._mass_bodies = [(b, b.getMass(), b.getMassCenter()) for b in bodies.values() if b.getMass() > 0]
-
-    def _muscle_attachment_bodies(self, m):
-        out = set()
-        for mu in m.getMuscles():
-            try:
-                ps = mu.getGeometryPath().getPathPointSet()
-            except Exception as exc:
-                raise ModelError(f"muscle {mu.getName()}: only GeometryPath muscle paths are supported") from exc
-            for i in range(ps.getSize()):
-                out.add(ps.get(i).getParentFrame().findBaseFrame().getName())
-        return out
+        self._mass_bodies = [(x, x.getMass(), x.getMassCenter()) for x in b.bodies.values() if x.getMass() > 0]
 
     def _setup_muscles(self, m):
         ms = m.getMuscles()
@@ -449,33 +263,7 @@ class OpenSimArmModel(ArmModel):
         shoulder_rot = -90 deg, paper posture 3).
         """
         q = self._q7(q)
-        h = self.fd_step
-        L = np.zeros((len(self._muscles), N_COORDS))
-        lo, hi = self.ranges[:, 0], self.ranges[:, 1]
-        center = None
-        unreliable: list[tuple[int, int]] = []
-        for j in range(N_COORDS):
-            e = np.zeros(N_COORDS)
-            e[j] = h
-            if center is None:
-                center = self.muscle_lengths(q)
-            if lo[j] <= q[j] - 2 * h and q[j] + 2 * h <= hi[j]:
-                l = np.column_stack(
-                    [
-                        self.muscle_lengths(q - 2 * e),
-                        self.muscle_lengths(q - e),
-                        center,
-                        self.muscle_lengths(q + e),
-                        self.muscle_lengths(q + 2 * e),
-                    ]
-                )
-                L[:, j], bad = _robust_derivative(l, h, self.jump_threshold)
-                for i in np.flatnonzero(bad):
-                    unreliable.append((i, j))
-                continue
-            side = 1.0 if q[j] - 2 * h < lo[j] else -1.0
-            l1, l2, l3 = (self.muscle_lengths(q + k * side * e) for k in (1, 2, 3))
-            L[:, j] = side * (-11 * center + 18 * l1 - 9 * l2 + 2 * l3) / (6 * h)
+        L, unreliable = fd_length_jacobian(self.muscle_lengths, q, self.ranges, self.fd_step, self.jump_threshold)
         self.last_unreliable = tuple((self.muscles[i], COORDINATES[j]) for i, j in unreliable)
         if unreliable:
             warnings.warn(
@@ -565,28 +353,7 @@ class OpenSimArmModel(ArmModel):
 
     def _c_jrf_paths(self) -> np.ndarray:
         """C_JRF at the realized state from the current path points (see module docstring)."""
-        s = self._state
-        D = self._distal
-        C = np.zeros((3, len(self._paths)))
-        for i, gp in enumerate(self._paths):
-            cp = gp.getCurrentPath(s)
-            pts, inD = [], []
-            for k in range(cp.getSize()):
-                pp = cp.get(k)
-                pts.append(self._v3(pp.getLocationInGround(s)))
-                inD.append(pp.getParentFrame().findBaseFrame().getName() in D)
-            f = np.zeros(3)
-            for k in range(len(pts) - 1):
-                if inD[k] == inD[k + 1]:
-                    continue
-                d = pts[k + 1] - pts[k]
-                n = np.linalg.norm(d)
-                if n < 1e-12:
-                    continue
-                u = d / n
-                f += u if inD[k] else -u
-            C[:, i] = R_WORLD_FROM_OSIM @ f
-        return C
+        return c_jrf_paths(self._paths, self._state, self._distal, R_WORLD_FROM_OSIM)
 
     def _force_limits(self):
         if self.forces == "constant":
