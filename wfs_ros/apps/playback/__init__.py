@@ -1,6 +1,7 @@
 """Recorded joint-state playback: rosbag2/MCAP bags of ``sensor_msgs/msg/JointState``.
 
 * :mod:`wfs_ros.apps.playback.bag` - read/write bags (no ROS install needed).
+* :mod:`wfs_ros.apps.playback.msgtypes` - the bags' message types and the JointState CDR codec.
 * :mod:`wfs_ros.apps.playback.trajectory` - the paper's posture1-2-3-2-1 human-arm motion.
 * :mod:`wfs_ros.apps.playback.recorder` - ``wfs_record``: rclpy node that records a topic into a bag.
 * :mod:`wfs_ros.apps.playback.player` - ``wfs_play``: publishes a bag with its recorded timing.
