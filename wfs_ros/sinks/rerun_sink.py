@@ -9,149 +9,47 @@ Modes (the node's ``rerun`` parameter, :func:`parse_rerun_mode`):
   **all interfaces (0.0.0.0)**, i.e. it is reachable from the network: only use it on a
   trusted network.
 
-Every mode sends the layout of :func:`blueprint` with the recording (as its default
-blueprint), so the viewer opens on it: the 3-D arm with the polytope and the GH JRF arrow
-(drawn at :data:`JRF_DRAW_FACTOR` of the hand-force scale),
-then plots of the capacities, joint angles, GH load, compute time, LP count, latency,
-tolerance and status.  The entities, their archetypes and units are :data:`ENTITIES` (the
-README's rerun table lists the same).  Positions are in the model world frame (m); forces are
-drawn at ``scale`` m per N.  Time: timeline ``stamp`` (timestamp = the JointState header stamp).
+Network: only ``spawn`` (the viewer process it starts listens on port 9876) and ``serve`` open a
+listener; ``off`` and ``file:`` open none.
 
 Only computed cycles are logged (the node's worker submits each one after its answer is
 published).  The cycles are buffered and sent as columns (``send_columns``, one call per
 entity) every ``batch`` cycles or ``max_delay_s`` seconds, whichever comes first, and at
 :meth:`RerunSink.close`: the Python work per cycle, which holds the GIL the node's worker needs,
-is a fraction of one ``log`` call per entity and cycle (``scripts/bench_rerun.py`` measures it).  A cycle without a polytope clears the polytope / arrow entities so the viewer never
-shows a stale set as current, and logs no capacities or GH values (its status says why).
+is a fraction of one ``log`` call per entity and cycle (``scripts/bench_rerun.py`` measures it).
+A cycle without a polytope clears the polytope / arrow entities so the viewer never shows a stale set as current, and logs no capacities or GH values (its status says why).
 
-:class:`RerunWorker` runs a sink on its own thread, newest-only: the node hands it each
-finished cycle (and the unconstrained polytope, which the node computes) and never waits for
-rerun; a cycle still pending when the next one arrives is skipped (counted).  The time the
-caller spends in :meth:`RerunWorker.submit` is kept (``submit_times``).  The sink only logs:
-it never calls a model or an engine.  Network: only ``spawn`` (the viewer process it starts
-listens on port 9876) and ``serve`` open a listener; ``off`` and ``file:`` open none.
+Every mode sends the layout of :func:`~.rerun_layout.blueprint` with the recording; the layout
+and the entities are in :mod:`.rerun_layout`, the logging thread in :mod:`.rerun_worker`.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..conventions import COORDINATES, NAMED_DIRECTIONS, Status
+from ..conventions import COORDINATES, Status
+from .rerun_layout import ENTITIES, JRF_DRAW_FACTOR, SKELETON_ORDER, TIMELINE, Entity, blueprint, entity_paths
+from .rerun_worker import RerunWorker
 
-SKELETON_ORDER = ("thorax", "sc", "gh", "elbow", "wrist", "hand")
-TIMELINE = "stamp"
-#: the GH JRF arrow is drawn at this fraction of the hand-force scale (the JRF is several times
-#: the hand force: at the same scale the arrow would dwarf the arm)
-JRF_DRAW_FACTOR = 0.2
-
-
-@dataclass(frozen=True)
-class Entity:
-    """One logged entity: path (``<name>`` stands for each of ``names``), archetype, unit."""
-
-    path: str
-    archetype: str
-    unit: str
-    what: str
-    names: tuple[str, ...] = ()
-    optional: str = ""  # when it is logged only under a condition
-
-    def paths(self) -> list[str]:
-        if "<name>" in self.path:
-            return [self.path.replace("<name>", n) for n in self.names]
-        return [self.path]
-
-
-ENTITIES: tuple[Entity, ...] = (
-    Entity("world/skeleton/points", "Points3D", "m", "thorax, sc, gh, elbow, wrist, hand (labelled)"),
-    Entity("world/skeleton/links", "LineStrips3D", "m", "the chain thorax - sc - gh - elbow - wrist - hand"),
-    Entity("world/polytope", "Mesh3D", "m (hand + scale * F)", "the WFS with the node's GH constraints, at the hand"),
-    Entity(
-        "world/polytope_unconstrained",
-        "Mesh3D",
-        "m (hand + scale * F)",
-        "the WFS without GH constraints",
-        optional="with rerun_unconstrained",
-    ),
-    Entity(
-        "world/gh_jrf",
-        "Arrows3D",
-        "m (scale / 5 * F)",
-        "GH JRF F_H/S at the GH centre, of the strongest vertex (the one maximising the first output direction)",
-    ),
-    Entity("capacity/<name>", "Scalars", "N", "capacity along each named direction", names=tuple(NAMED_DIRECTIONS)),
-    Entity("joints/<name>", "Scalars", "rad", "the posture computed (after clamping)", names=tuple(COORDINATES)),
-    Entity("gh/compression", "Scalars", "N", "GH compression magnitude at the strongest vertex"),
-    Entity("gh/compression_max", "Scalars", "N", "largest GH compression over the polytope's vertices"),
-    Entity("gh/f_max", "Scalars", "N", "the compression limit", optional="with constraints disloc+comp"),
-    Entity(
-        "gh/ellipse_measure",
-        "Scalars",
-        "1",
-        "shear/compression ellipse measure at the strongest vertex (1 = on the ellipse)",
-    ),
-    Entity("gh/ellipse_measure_max", "Scalars", "1", "largest ellipse measure over the polytope's vertices"),
-    Entity("gh/ellipse_limit", "Scalars", "1", "the ellipse (1)", optional="with constraints disloc or disloc+comp"),
-    Entity("timing/compute_ms", "Scalars", "ms", "capacity computation of the cycle"),
-    Entity("timing/lp_count", "Scalars", "1", "LPs solved in the cycle"),
-    Entity("timing/latency_ms", "Scalars", "ms", "input received -> answer published, in the node"),
-    Entity("ichm/tolerance_reached", "Scalars", "N", "largest gap between the inner hull and the outer bound"),
-    Entity("ichm/tolerance", "Scalars", "N", "the requested tolerance"),
-    Entity("status/code", "Scalars", "1", "STATUS_* code of the answer (0 ok, 1 iteration cap, 5 clamped, ...)"),
-    Entity("status/text", "TextLog", "", "status name and text, logged when it changes"),
-)
-
-
-def entity_paths(include_optional: bool = True) -> list[str]:
-    """Every logged entity path (``/``-prefixed, as rerun lists them)."""
-    return ["/" + p for e in ENTITIES if include_optional or not e.optional for p in e.paths()]
-
-
-def blueprint():
-    """The viewer layout sent with every recording."""
-    import rerun.blueprint as rrb
-
-    arm = rrb.Spatial3DView(
-        name="Arm, WFS at the hand, GH JRF (m; hand forces at marker_scale m/N, JRF at a fifth of it)",
-        origin="/world",
-        # from front-right, above the shoulder, towards the arm (model world: x front, y left, z up)
-        eye_controls=rrb.archetypes.EyeControls3D(
-            position=[1.1, -1.3, 0.5], look_target=[0.15, -0.25, -0.25], eye_up=[0.0, 0.0, 1.0]
-        ),
-    )
-    status = rrb.TextLogView(name="Status", origin="/status/text")
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(name="Capacity (N)", origin="/capacity"),
-        rrb.TimeSeriesView(name="Joint angles (rad)", origin="/joints"),
-        rrb.TimeSeriesView(
-            name="GH compression (N) vs f_max",
-            origin="/gh",
-            contents=["/gh/compression", "/gh/compression_max", "/gh/f_max"],
-        ),
-        rrb.TimeSeriesView(
-            name="GH ellipse measure (1 = ellipse)",
-            origin="/gh",
-            contents=["/gh/ellipse_measure", "/gh/ellipse_measure_max", "/gh/ellipse_limit"],
-        ),
-    )
-    timing = rrb.Vertical(
-        rrb.TimeSeriesView(name="Compute time (ms)", origin="/timing/compute_ms"),
-        rrb.TimeSeriesView(name="LP count", origin="/timing/lp_count"),
-        rrb.TimeSeriesView(name="Latency (ms)", origin="/timing/latency_ms"),
-        rrb.TimeSeriesView(name="ICHM tolerance (N)", origin="/ichm"),
-        rrb.TimeSeriesView(name="Status code", origin="/status/code"),
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(arm, status, row_shares=[4, 1]), series, timing, column_shares=[2.2, 1.4, 1.0]),
-        collapse_panels=False,
-    )
+__all__ = [
+    "ENTITIES",
+    "JRF_DRAW_FACTOR",
+    "SKELETON_ORDER",
+    "TIMELINE",
+    "CycleInfo",
+    "Entity",
+    "RerunMode",
+    "RerunSink",
+    "RerunWorker",
+    "blueprint",
+    "entity_paths",
+    "parse_rerun_mode",
+]
 
 
 @dataclass(frozen=True)
@@ -414,120 +312,3 @@ class RerunSink:
         finally:
             self.rec.disconnect()
             self.rec = None
-
-
-class RerunWorker:
-    """Logs cycles to a :class:`RerunSink` on a thread of its own, newest-only (see module doc).
-
-    ``on_error(exc)`` is called for an exception while logging (the thread keeps running)."""
-
-    def __init__(self, sink: RerunSink, on_error=None, timing_window: int = 1000):
-        self.sink = sink
-        self.on_error = on_error
-        self._cv = threading.Condition()
-        self._job = None
-        self._closed = False
-        self.submitted = 0
-        self.logged = 0
-        self.skipped = 0
-        self.errors = 0
-        self.submit_times: deque[float] = deque(maxlen=timing_window)  # s, on the caller's thread
-        self.log_times: deque[float] = deque(maxlen=timing_window)  # s, on the rerun thread
-        self._thread = threading.Thread(target=self._run, name="wfs_rerun", daemon=True)
-        self._thread.start()
-
-    def submit(
-        self,
-        stamp_s: float,
-        cycle,
-        unconstrained=None,
-        scale_m_per_n: float | None = None,
-        jrf_direction=None,
-        info: CycleInfo | None = None,
-    ) -> None:
-        """Queue one finished cycle (``unconstrained``: an optional WFSResult without GH
-        constraints at the same posture); replaces a pending one, which is counted as skipped.
-        Never blocks on rerun."""
-        t0 = time.perf_counter()
-        with self._cv:
-            if self._closed:
-                return
-            if self._job is not None:
-                self.skipped += 1
-            self._job = (float(stamp_s), cycle, unconstrained, scale_m_per_n, jrf_direction, info)
-            self.submitted += 1
-            self._cv.notify()
-            self.submit_times.append(time.perf_counter() - t0)
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while self._job is None and not self._closed:
-                    if not self._cv.wait(self.sink.max_delay_s) and self.sink.due():
-                        break  # idle with buffered scalars: send them
-                job, self._job = self._job, None
-                if job is None and self._closed:
-                    return  # closed and drained
-            if job is None:
-                self._flush()
-                continue
-            t0 = time.perf_counter()
-            try:
-                self._log(*job)
-                self.logged += 1
-            except Exception as exc:  # noqa: BLE001 - a sink problem never stops the node
-                self.errors += 1
-                if self.on_error is not None:
-                    try:
-                        self.on_error(exc)
-                    except Exception:  # noqa: BLE001
-                        pass
-            with self._cv:
-                self.log_times.append(time.perf_counter() - t0)
-
-    def _flush(self) -> None:
-        try:
-            self.sink.flush()
-        except Exception as exc:  # noqa: BLE001 - a sink problem never stops the node
-            self.errors += 1
-            if self.on_error is not None:
-                try:
-                    self.on_error(exc)
-                except Exception:  # noqa: BLE001
-                    pass
-
-    def _log(self, stamp_s, cycle, unconstrained, scale, jrf_direction, info) -> None:
-        if scale is not None:
-            self.sink.scale = float(scale)
-        if jrf_direction is not None:
-            self.sink.jrf_direction = np.asarray(jrf_direction, float).reshape(3)
-        self.sink.log_cycle(stamp_s, cycle, unconstrained=unconstrained, info=info)
-
-    def timing(self) -> dict[str, float]:
-        """p50 / p99 (s) of the submit time on the caller's thread and of the logging time."""
-
-        def pct(dq, p):
-            a = np.array(dq)
-            return float(np.percentile(a, p)) if a.size else float("nan")
-
-        with self._cv:
-            sub, log = list(self.submit_times), list(self.log_times)
-        return {
-            "submit_p50_s": pct(sub, 50),
-            "submit_p99_s": pct(sub, 99),
-            "log_p50_s": pct(log, 50),
-            "log_p99_s": pct(log, 99),
-        }
-
-    @property
-    def pending(self) -> bool:
-        with self._cv:
-            return self._job is not None
-
-    def close(self, timeout: float = 30.0) -> None:
-        """Log the pending cycle, stop the thread, close the sink (the .rrd footer is written)."""
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
-        self._thread.join(timeout)
-        self.sink.close()
