@@ -18,7 +18,8 @@ import numpy as np
 
 from ..conventions import TOL
 from ..models import OSIM_NAME, default_osim_path
-from .analysis import POLYTOPES, finish_sphere_summary, run_model, verdicts
+from .analysis import POLYTOPES, finish_sphere_summary, run_model
+from .claims import verdicts
 from .paper import load_paper_values
 
 __all__ = ["run_study", "load_paper_values", "resolve_models", "default_osim_path"]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .analysis import CONSTRAINED, P4_EXPECTED, TABLE2_COLUMNS
+from .analysis import CONSTRAINED, TABLE2_COLUMNS
+from .claims import P4_EXPECTED
 from .effort import QP_ITERATION_LIMIT
 
 PAPER_MODE = {"disloc": "ON / OFF", "disloc+comp": "ON / ON"}
