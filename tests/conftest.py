@@ -12,9 +12,6 @@ from wfs_ros import limit_blas_threads
 from wfs_ros.models import OSIM_NAME, default_osim_path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-# the repository root is importable, for tests.helpers
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
 
 # one BLAS thread, as in the programs the tests start (wfs_ros.limit_blas_threads)
 limit_blas_threads()
