@@ -17,22 +17,22 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import resource  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import resource
+import sys
+import time
+import warnings
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from wfs_ros.apps.playback import bundled_recording  # noqa: E402
-from wfs_ros.apps.playback.bag import read_joint_states  # noqa: E402
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs  # noqa: E402
-from wfs_ros.core.engine import CapacityEngine  # noqa: E402
-from wfs_ros.core.ichm import PHASES  # noqa: E402
-from wfs_ros.models import load_model  # noqa: E402
+from wfs_ros.apps.playback import bundled_recording
+from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.core import WFSOptions, build_lp, compute_wfs
+from wfs_ros.core.engine import CapacityEngine
+from wfs_ros.core.ichm import PHASES
+from wfs_ros.models import load_model
 
 TARGETS = {
     "warm_p50_ms": 1.0,  # bundled recording

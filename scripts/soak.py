@@ -232,7 +232,7 @@ def run(args) -> dict:
         out, err = player.communicate(timeout=30)
         try:
             sent = int(json.loads(out.strip().splitlines()[-1])["sent"])
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - reported as a failure
             failures.append(f"could not read the player's summary ({exc}): {out[-500:]} {err[-500:]}")
         try:
             _wait(
@@ -361,7 +361,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         s = run(args)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - reported, exit 1
         print(f"soak: FAILED: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
         return 1
     rate = s["computed"] / s["playback_s"] if s["playback_s"] and math.isfinite(s["playback_s"]) else float("nan")

@@ -16,7 +16,7 @@ def limit_blas_threads(n: int = 1):
     if any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES):
         return None
     import numpy  # noqa: F401 - load the BLAS libraries first: a limit covers the loaded ones only
-    import scipy.linalg  # noqa: F401
+    import scipy.linalg  # noqa: F401 - (as numpy)
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=n)

@@ -17,18 +17,18 @@ import numpy as np
 import pytest
 
 pa = pytest.importorskip("pyarrow")
-import pyarrow.parquet as pq  # noqa: E402
+import pyarrow.parquet as pq
 
-from wfs_ros.atlas import AtlasError, build_spec, run  # noqa: E402
-from wfs_ros.atlas.spec import (  # noqa: E402
+from wfs_ros.atlas import AtlasError, build_spec, run
+from wfs_ros.atlas.spec import (
     csv_source,
     parse_directions,
     random_source,
     serpentine_indices,
 )
-from wfs_ros.atlas.store import PartStore  # noqa: E402
-from wfs_ros.atlas.worker import NAMED_COLUMNS, gh_loss  # noqa: E402
-from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS  # noqa: E402
+from wfs_ros.atlas.store import PartStore
+from wfs_ros.atlas.worker import NAMED_COLUMNS, gh_loss
+from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS
 
 REPO = Path(__file__).resolve().parents[2]
 GRID = {"grid": {"elv_angle": [0, 20, 10], "shoulder_elv": [30, 60, 10]}, "fixed": {"elbow_flexion": 90}}

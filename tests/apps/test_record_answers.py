@@ -42,7 +42,7 @@ pytestmark = pytest.mark.ros
 
 pytest.importorskip("rclpy")
 try:
-    import wfs_msgs.msg  # noqa: F401
+    import wfs_msgs.msg  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 

@@ -10,10 +10,10 @@ import pytest
 
 osim = pytest.importorskip("opensim")
 
-from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG  # noqa: E402
-from wfs_ros.models import load_model  # noqa: E402
-from wfs_ros.models.base import R_WORLD_FROM_OSIM, ModelError  # noqa: E402
-from wfs_ros.models.opensim_model import OpenSimArmModel  # noqa: E402
+from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG
+from wfs_ros.models import load_model
+from wfs_ros.models.base import R_WORLD_FROM_OSIM, ModelError
+from wfs_ros.models.opensim_model import OpenSimArmModel
 
 pytestmark = pytest.mark.slow  # loads MoBL-ARMS in OpenSim
 

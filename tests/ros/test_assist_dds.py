@@ -33,14 +33,14 @@ U_LIM, E_LIM = 0.5, 0.8
 
 rclpy = pytest.importorskip("rclpy")
 try:
-    from wfs_msgs.msg import WrenchCapacity  # noqa: F401
+    from wfs_msgs.msg import WrenchCapacity  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.apps.assist import assistance  # noqa: E402
-from wfs_ros.capacity import capacity_along  # noqa: E402
-from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, PAPER_POSTURES_DEG  # noqa: E402
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.apps.assist import assistance
+from wfs_ros.capacity import capacity_along
+from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, PAPER_POSTURES_DEG
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 pytestmark = pytest.mark.ros
 

@@ -29,13 +29,13 @@ ANSWER_TIMEOUT = 240.0  # a fresh install compiles its numba kernels at the firs
 
 pytest.importorskip("rclpy")
 try:
-    import wfs_msgs.msg  # noqa: F401
+    import wfs_msgs.msg  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 if shutil.which("colcon", path=str(Path(sys.executable).parent)) is None:
     pytest.skip("colcon is not installed in this venv (pip install -r requirements.txt)", allow_module_level=True)
 
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 
 def readme_block() -> list[str]:

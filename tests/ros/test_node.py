@@ -37,11 +37,11 @@ TIMEOUT = 60.0
 
 rclpy = pytest.importorskip("rclpy")
 try:
-    from wfs_msgs.msg import WrenchFeasibleSet  # noqa: F401
+    from wfs_msgs.msg import WrenchFeasibleSet  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS  # noqa: E402
+from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS
 
 
 def _env(domain: int) -> dict:
@@ -70,7 +70,7 @@ def _stop(proc: subprocess.Popen) -> int:
     return stop_process(proc, 20.0)
 
 
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 pytestmark = pytest.mark.ros
 

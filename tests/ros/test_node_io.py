@@ -295,7 +295,7 @@ def test_stats_snapshot():
 
 # -- the whole input path: gate, then map (InputPipeline) -------------------------------------------
 
-from wfs_ros.ros.inputs import SUPERSEDED, InputPipeline  # noqa: E402
+from wfs_ros.ros.inputs import SUPERSEDED, InputPipeline
 
 _stamp_values = st.one_of(
     st.integers(-3, 40).map(lambda k: NOW - 10**9 + k * 10**6),  # around the node clock, with repeats

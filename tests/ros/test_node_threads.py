@@ -25,8 +25,8 @@ try:
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG  # noqa: E402
-from wfs_ros.ros.convert import GEOMETRY_CODES  # noqa: E402
+from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG
+from wfs_ros.ros.convert import GEOMETRY_CODES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -36,10 +36,10 @@ try:
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.conventions import COORDINATES  # noqa: E402
-from wfs_ros.ros.convert import GEOMETRY_CODES  # noqa: E402
-from wfs_ros.ros.dds import loopback_env  # noqa: E402
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.conventions import COORDINATES
+from wfs_ros.ros.convert import GEOMETRY_CODES
+from wfs_ros.ros.dds import loopback_env
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 pytestmark = pytest.mark.ros
 

@@ -60,11 +60,11 @@ try:
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.conventions import COORDINATES  # noqa: E402
-from wfs_ros.core.certify import check_result  # noqa: E402
-from wfs_ros.lp.base import FAILED, INFEASIBLE, LPBackend, LPSolution  # noqa: E402
-from wfs_ros.ros.convert import GEOMETRY_CODES  # noqa: E402
-from wfs_ros.ros.dds import loopback_env  # noqa: E402
+from wfs_ros.conventions import COORDINATES
+from wfs_ros.core.certify import check_result
+from wfs_ros.lp.base import FAILED, INFEASIBLE, LPBackend, LPSolution
+from wfs_ros.ros.convert import GEOMETRY_CODES
+from wfs_ros.ros.dds import loopback_env
 
 Q1 = np.radians([10.0, 20.0, 0.0, 70.0, 0.0, 0.0, 0.0])
 Q2 = np.radians([30.0, 45.0, 10.0, 60.0, 0.0, 0.0, 0.0])  # a jump from Q1: the engine starts cold
@@ -615,7 +615,7 @@ def test_parameter_files_are_parsed_never_executed(tmp_path):
 
 # -- a live node and a checker in this process ----------------------------------------------------
 
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 pytestmark = pytest.mark.ros
 

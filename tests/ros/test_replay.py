@@ -31,11 +31,11 @@ N = 40
 
 pytest.importorskip("rclpy")
 try:
-    import wfs_msgs.msg  # noqa: F401
+    import wfs_msgs.msg  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 
 def _env() -> dict:

@@ -38,13 +38,13 @@ Q = np.radians([10.0, 20.0, 0.0, 70.0, 0.0, 0.0, 0.0])
 
 rclpy = pytest.importorskip("rclpy")
 try:
-    from wfs_msgs.msg import WrenchCapacity  # noqa: F401
+    from wfs_msgs.msg import WrenchCapacity  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, Status  # noqa: E402
-from wfs_ros.core.frames import RigidTransform  # noqa: E402
-from wfs_ros.ros.spinning import SpinningNode, wait_until  # noqa: E402
+from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, Status
+from wfs_ros.core.frames import RigidTransform
+from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 pytestmark = pytest.mark.ros
 

@@ -29,7 +29,7 @@ MINUTES = float(os.environ.get("WFS_TEST_SOAK_MINUTES", "1.0"))
 pytest.importorskip("rclpy")
 pytest.importorskip("psutil")
 try:
-    import wfs_msgs.msg  # noqa: F401
+    import wfs_msgs.msg  # noqa: F401 - only checks that the messages are built
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 

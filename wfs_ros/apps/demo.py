@@ -57,7 +57,7 @@ def default_params_file() -> Path:
         from ament_index_python.packages import get_package_share_directory
 
         return Path(get_package_share_directory("wfs_ros")) / "config" / "wfs.yaml"
-    except Exception:  # noqa: BLE001
+    except Exception:  # noqa: BLE001 - no installed share directory: the repository's config
         return repo
 
 
@@ -386,7 +386,7 @@ def main(argv=None) -> int:
 
     try:
         info = bag_info(bag)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - any unreadable bag: one line on stderr
         print(f"wfs_demo: error: cannot read bag {bag}: {exc}", file=sys.stderr)
         return 1
     try:
@@ -415,7 +415,7 @@ def main(argv=None) -> int:
         sent = int(player.get("sent", info.message_count))
         play_s = float(player["duration_s"])  # the playback itself, without startup
         failures += wait_for_answers(col, sent, min(args.timeout, 20.0), node)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - reported in the summary as a failure
         failures.append(str(exc))
     finally:
         node_rc, stop_failures = stop_node(node)

@@ -272,6 +272,6 @@ class RayPool:
         for a in self.actors:
             try:
                 self._ray.kill(a, no_restart=True)
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - an actor already gone
                 pass
         self.actors = []

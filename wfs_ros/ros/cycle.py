@@ -205,7 +205,7 @@ class CycleWorker:
         for item in items:
             try:
                 self._not_computed(self.inputs.supersede(stamp_of(item), item.recv_clock_ns, newer), cfg, item)
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 - one bad input never stops the answers to the others
                 self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
 
     def close(self) -> None:
@@ -430,7 +430,7 @@ class CycleWorker:
                 try:
                     text = f"{type(exc).__name__}: {exc}"
                     self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
-                except Exception:  # noqa: BLE001
+                except Exception:  # noqa: BLE001 - already failing: the error is logged above
                     pass
 
     def _force(self, stamp: int, cfg: RuntimeConfig, res, frame: OutputFrame):

@@ -97,7 +97,7 @@ class InputPipeline:
     def _gate(self, stamp_ns: Any, now_ns: int) -> tuple[int, StampVerdict]:
         try:
             s = int(stamp_ns)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - an unreadable stamp is a rejection
             return 0, StampVerdict(REJECTED, f"invalid stamp: {type(exc).__name__}: {exc}")
         return s, self.gate.check(s, now_ns)
 
@@ -128,7 +128,7 @@ class InputPipeline:
                 "could be processed" + (f"; {v.reason}" if v.reason else ""),
                 future=v.future,
             )
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - a decision, never an exception
             return Decision(0, REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
 
 

@@ -164,7 +164,7 @@ class WFSNode(Node):
             self.stats.on_receive()
             dds = int(info.get("received_timestamp", 0)) if info is not None else 0
             self.worker.put(Item(msg, time.monotonic(), self.get_clock().now().nanoseconds, dds))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"joint state callback: {type(exc).__name__}: {exc}")
 
     def _on_pose(self, msg) -> None:
@@ -173,7 +173,7 @@ class WFSNode(Node):
             if reason:
                 self.stats.count("pose_invalid_received")
                 self.get_logger().warning(f"thorax pose: {reason}", throttle_duration_sec=5.0)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"thorax pose callback: {type(exc).__name__}: {exc}")
 
     def _on_wrench(self, msg) -> None:
@@ -185,7 +185,7 @@ class WFSNode(Node):
                 (f.x, f.y, f.z),
                 self.get_clock().now().nanoseconds,
             )
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"hand wrench callback: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
 
     def _on_set_parameters(self, changed):
@@ -207,7 +207,7 @@ class WFSNode(Node):
     def _on_diagnostics(self) -> None:
         try:
             self.pub_diag.publish(self.diagnostics.message(self.get_clock().now().to_msg()))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"diagnostics: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
 
     def _on_rerun_error(self, exc: Exception) -> None:
@@ -233,7 +233,7 @@ class WFSNode(Node):
                 self.rerun.close()
             elif self.sink is not None:
                 self.sink.close()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"rerun close: {exc}")
 
 

@@ -65,7 +65,7 @@ def answer_max_force(request, response, latest, cfg):
         response.tensions = [float(x) for x in t]
         _xyz(response.jrf_world, frame.from_model(jw))
         _xyz(response.jrf_gf, jw @ lp.R_0_GF)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - any failure is the service's answer
         response.success = False
         response.status = Status.SOLVER_FAILURE.code
         response.message = f"{type(exc).__name__}: {exc}"

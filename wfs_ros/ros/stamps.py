@@ -78,7 +78,7 @@ class StampGate:
     def check(self, stamp_ns: int, now_ns: int) -> StampVerdict:
         try:
             s, now = int(stamp_ns), int(now_ns)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - an unreadable stamp is a rejection
             return StampVerdict(Status.INPUT_REJECTED, f"invalid stamp: {exc}")
         if s <= 0:
             return StampVerdict(

@@ -2,4 +2,6 @@
 
 from __future__ import annotations
 
-from .rerun_sink import RerunSink, parse_rerun_mode  # noqa: F401
+from .rerun_sink import RerunSink, parse_rerun_mode
+
+__all__ = ["RerunSink", "parse_rerun_mode"]

@@ -84,7 +84,7 @@ class RerunWorker:
                 if self.on_error is not None:
                     try:
                         self.on_error(exc)
-                    except Exception:  # noqa: BLE001
+                    except Exception:  # noqa: BLE001 - a failing error handler never stops the logging thread
                         pass
             with self._cv:
                 self.log_times.append(time.perf_counter() - t0)
@@ -97,7 +97,7 @@ class RerunWorker:
             if self.on_error is not None:
                 try:
                     self.on_error(exc)
-                except Exception:  # noqa: BLE001
+                except Exception:  # noqa: BLE001 - a failing error handler never stops the logging thread
                     pass
 
     def _log(self, stamp_s, cycle, unconstrained, scale, jrf_direction, info) -> None:

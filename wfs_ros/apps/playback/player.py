@@ -315,7 +315,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         topic = node.resolve_topic_name(args.topic)
         player = JointStatePlayer(node, topic, depth=args.depth, best_effort=args.best_effort)
-        should_stop = lambda: stop["flag"]  # noqa: E731
+
+        def should_stop() -> bool:
+            return stop["flag"]
+
         if args.wait_subscribers > 0:
             if not args.quiet and not args.json:
                 print(f"wfs_play: waiting for {args.wait_subscribers} subscriber(s) on {topic}", flush=True)

@@ -31,7 +31,7 @@ for a grid; the study measured < 0.5 % of vertices changing status between the t
 
 from __future__ import annotations
 
-from .choices import (  # noqa: F401
+from .choices import (  # noqa: F401 - re-exported: the package's API
     COMPRESSIONS,
     DEFAULT_READING,
     DEFAULT_VARIANT,
@@ -63,7 +63,7 @@ from .choices import (  # noqa: F401
     rim_rotation,
     tilt_normal,
 )
-from .runner import (  # noqa: F401
+from .runner import (  # noqa: F401 - re-exported: the package's API
     GridResult,
     VariantRunner,
     dislocating_share,
@@ -74,7 +74,7 @@ from .runner import (  # noqa: F401
     run_grid,
     volume_centroid,
 )
-from .scoring import (  # noqa: F401
+from .scoring import (  # noqa: F401 - re-exported: the package's API
     GROUPS,
     N_NUMBERS,
     N_T2,
