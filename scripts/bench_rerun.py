@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +29,6 @@ from wfs_ros.apps.playback.bag import read_joint_states
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.problem import WFSOptions
 from wfs_ros.models import load_model
-from wfs_ros.ros.node import SWITCH_INTERVAL_S
 from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink, RerunWorker
 
 
@@ -67,7 +65,6 @@ def main() -> int:
     ap.add_argument("--json", default="out/bench_rerun.json")
     args = ap.parse_args()
     limit_blas_threads()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)  # as the node runs its worker and executor threads
 
     model = load_model("myoarm")
     Q = np.array([r.positions for r in read_joint_states(bundled_recording())])
