@@ -41,7 +41,7 @@ def _us(x: float) -> str:
 
 
 class Diagnostics:
-    """Builds one DiagnosticArray per call from a :class:`~.inputs.NodeStats` snapshot."""
+    """Builds one DiagnosticArray per call from a :class:`~.stats.NodeStats` snapshot."""
 
     def __init__(self, name: str, hardware_id: str, stats, rerun=None):
         self.name, self.hardware_id = name, hardware_id

@@ -28,7 +28,8 @@ def load_model(v: dict, side: str):
 
 def start_rerun(v: dict, cfg: params.RuntimeConfig, node_name: str, logger, on_error):
     """The rerun sink (opt-in) and its logging thread: ``(sink, worker or None, mode kind)``."""
-    from ..sinks.rerun_sink import RerunSink, RerunWorker, parse_rerun_mode
+    from ..sinks.rerun_sink import RerunSink, parse_rerun_mode
+    from ..sinks.rerun_worker import RerunWorker
 
     try:
         mode = parse_rerun_mode(str(v["rerun"]))
