@@ -28,7 +28,7 @@ import numpy as np
 
 from ..conventions import Status
 from .joints import OUT_OF_RANGE_POLICIES, SIDE_SUFFIX, InputResult, JointMapper, default_joint_map, parse_joint_map
-from .stamps import DUPLICATE, FUTURE_TOLERANCE_S, REPLAY_HINT, StampGate, StampVerdict, stamp_to_ns
+from .stamps import DUPLICATE, FUTURE_TOLERANCE_S, REPLAY_HINT, StampGate, StampMemory, StampVerdict, stamp_to_ns
 from .stats import NodeStats
 
 # input statuses
@@ -53,6 +53,7 @@ __all__ = [
     "StampVerdict",
     "JointMapper",
     "StampGate",
+    "StampMemory",
     "LatestSlot",
     "CopyFilter",
     "NodeStats",

@@ -4,7 +4,7 @@ Accounting (:class:`NodeStats`): every received message ends as exactly one of *
 (one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
 stamp: counted as ``duplicate_not_answered``); ``in_flight = received - answered -
 not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
-arrived during one cycle, the gate remembers ``memory`` stamps, the windows are fixed-size.
+arrived during one cycle, the gate remembers ``memory`` stamps (8 bytes each), the windows are fixed-size.
 """
 
 from __future__ import annotations

@@ -75,7 +75,7 @@ ENTITIES: tuple[Entity, ...] = (
     Entity("ichm/tolerance_reached", "Scalars", "N", "largest gap between the inner hull and the outer bound"),
     Entity("ichm/tolerance", "Scalars", "N", "the requested tolerance"),
     Entity("status/code", "Scalars", "1", "STATUS_* code of the answer (0 ok, 1 iteration cap, 5 clamped, ...)"),
-    Entity("status/text", "TextLog", "", "status name and text, logged when it changes"),
+    Entity("status/text", "TextLog", "", "status name and text: at a status change, else at most once a second"),
 )
 
 
