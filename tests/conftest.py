@@ -12,9 +12,6 @@ from wfs_ros import limit_blas_threads
 from wfs_ros.models import OSIM_NAME, default_osim_path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-# the repository root is importable, for tests.helpers
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
 
 # one BLAS thread, as in the programs the tests start (wfs_ros.limit_blas_threads)
 limit_blas_threads()
@@ -37,9 +34,9 @@ if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
 # child process started later in the session.  Import it once here through the backend's wrapper,
 # which restores the environment; later `import opensim` / importorskip are then cache hits.
 try:
-    from wfs_ros.models.opensim_model import _import_opensim
+    from wfs_ros.models.opensim_import import import_opensim
 
-    _import_opensim()
+    import_opensim()
 except ImportError:
     pass
 

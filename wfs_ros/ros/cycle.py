@@ -1,7 +1,7 @@
 """The node's cycles: every input stamp gets exactly one answer.
 
 The subscription callback only puts the message into a newest-only slot.  The node's spin loop
-(:func:`wfs_ros.ros.node.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
+(:func:`wfs_ros.ros.loop.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
 on the same thread: it takes everything stored since the last cycle, answers all but the newest
 at once as superseded (no geometry), and the newest goes through the input layer
 (:mod:`.inputs`), is computed by the capacity engine and answered.  One Python thread does the
@@ -48,8 +48,10 @@ from .convert import (
     wfs_message,
 )
 from .frames import OutputFrame, PoseBuffer, express, resolve
-from .inputs import DUPLICATE, InputPipeline, LatestSlot, NodeStats, stamp_to_ns
+from .inputs import InputPipeline, LatestSlot
 from .params import RuntimeConfig
+from .stamps import DUPLICATE, stamp_to_ns
+from .stats import NodeStats
 from .wrench import WrenchBuffer
 
 
@@ -203,7 +205,7 @@ class CycleWorker:
         for item in items:
             try:
                 self._not_computed(self.inputs.supersede(stamp_of(item), item.recv_clock_ns, newer), cfg, item)
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 - one bad input never stops the answers to the others
                 self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
 
     def close(self) -> None:
@@ -428,7 +430,7 @@ class CycleWorker:
                 try:
                     text = f"{type(exc).__name__}: {exc}"
                     self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
-                except Exception:  # noqa: BLE001
+                except Exception:  # noqa: BLE001 - already failing: the error is logged above
                     pass
 
     def _force(self, stamp: int, cfg: RuntimeConfig, res, frame: OutputFrame):
