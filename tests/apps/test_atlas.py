@@ -20,8 +20,8 @@ pa = pytest.importorskip("pyarrow")
 import pyarrow.parquet as pq
 
 from wfs_ros.atlas import AtlasError, build_spec, run
+from wfs_ros.atlas.recordings import csv_source
 from wfs_ros.atlas.spec import (
-    csv_source,
     parse_directions,
     random_source,
     serpentine_indices,

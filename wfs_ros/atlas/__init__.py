@@ -16,13 +16,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .. import conventions as cv
+from .recordings import bag_source, check_side, csv_source
 from .spec import (
     DEFAULT_CHUNK_SIZE,
     AtlasError,
     AtlasSpec,
-    bag_source,
-    check_side,
-    csv_source,
     expand_models,
     grid_source,
     model_identity,
