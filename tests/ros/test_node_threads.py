@@ -25,8 +25,8 @@ try:
 except ModuleNotFoundError:
     pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
 
-from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG  # noqa: E402
-from wfs_ros.ros.convert import GEOMETRY_CODES  # noqa: E402
+from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG
+from wfs_ros.ros.convert import GEOMETRY_CODES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -78,7 +78,8 @@ def test_model_calls_stay_on_the_worker_thread(tmp_path, monkeypatch):
     from rerun.chunk import RrdReader
 
     import wfs_ros.models
-    from wfs_ros.ros.node import WFSNode, spin
+    from wfs_ros.ros.loop import spin
+    from wfs_ros.ros.node import WFSNode
 
     wrapped = []
     real_load = wfs_ros.models.load_model

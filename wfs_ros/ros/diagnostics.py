@@ -13,7 +13,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ..conventions import Status
-from .inputs import REPLAY_HINT
+from .stamps import REPLAY_HINT
 
 DUPLICATES = "duplicate_not_answered"  # the NodeStats count of inputs with an already answered stamp
 
@@ -41,7 +41,7 @@ def _us(x: float) -> str:
 
 
 class Diagnostics:
-    """Builds one DiagnosticArray per call from a :class:`~.inputs.NodeStats` snapshot."""
+    """Builds one DiagnosticArray per call from a :class:`~.stats.NodeStats` snapshot."""
 
     def __init__(self, name: str, hardware_id: str, stats, rerun=None):
         self.name, self.hardware_id = name, hardware_id
