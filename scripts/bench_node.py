@@ -2,9 +2,12 @@
 """The node end to end: player process -> ``wfs_node`` process -> consumer process, over DDS.
 
     flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_node.py [--recording real_motion paper_postures]
-        [--wfs] [--best-effort] [--max-samples N] [--json out/bench_node.json] [--domain-id 25]
+        [--model myoarm surrogate:PATH.osim] [--wfs] [--best-effort] [--max-samples N]
+        [--json out/bench_node.json] [--domain-id 25]
 
-For each recording (bundled ``paper_postures`` and the real-motion set by default):
+For each recording (bundled ``paper_postures`` and the real-motion set by default) and each model
+(``--model``: ``myoarm`` by default; ``surrogate:PATH.osim`` for an OpenSim model's fitted
+surrogate, built beforehand with ``wfs surrogate build``; several run one after the other):
 
 * the node (``python -m wfs_ros.ros.node`` with config/wfs.yaml and ``stage_trace``) is started
   and its start-up time taken (launch -> its ``~/capacity`` publisher matched by the consumer);
@@ -166,7 +169,16 @@ def _readline(proc, want: str, timeout: float) -> None:
         raise RuntimeError(f"consumer did not say {want!r} within {timeout:g} s ({box})")
 
 
-def run_one(args, name: str, tmp: Path) -> dict:
+def model_node_args(spec: str) -> list[str]:
+    """Node parameters of a model spec: ``myoarm``, ``PATH.osim`` or ``surrogate:PATH.osim``."""
+    if spec == "myoarm":
+        return ["model:=myoarm"]
+    if spec.startswith("surrogate:"):
+        return [f"model:={Path(spec.split(':', 1)[1]).resolve()}", "model_surrogate:=true"]
+    return [f"model:={Path(spec).resolve()}"]
+
+
+def run_one(args, name: str, tmp: Path, model: str = "myoarm") -> dict:
     import psutil
 
     from wfs_ros.apps.playback import BUNDLED_RECORDING
@@ -177,14 +189,16 @@ def run_one(args, name: str, tmp: Path) -> dict:
     n_total = len(recs)
     if args.max_samples and args.max_samples < n_total:
         # a cut of the bag for the player: the first N samples
-        bag = _cut_bag(bag, args.max_samples, tmp / f"{name}_cut")
+        cut = tmp / f"{name}_cut"
+        bag = cut if cut.exists() else _cut_bag(bag, args.max_samples, cut)
         recs = recs[: args.max_samples]
     Q = np.array([r.positions for r in recs])
     offs = np.array([r.stamp_ns for r in recs], dtype=np.int64)
     offs -= offs[0]
     env = _env(args.domain_id, tmp)
-    trace = tmp / f"{name}_trace.npz"
-    cons_out = tmp / f"{name}_consumer.npz"
+    tag = f"{name}_{''.join(c if c.isalnum() else '_' for c in Path(model).name)}"
+    trace = tmp / f"{tag}_trace.npz"
+    cons_out = tmp / f"{tag}_consumer.npz"
     node_cmd = [
         sys.executable,
         "-m",
@@ -195,9 +209,9 @@ def run_one(args, name: str, tmp: Path) -> dict:
         "-p",
         f"stage_trace:={trace}",
     ]
-    for a in args.node_arg:
+    for a in [*model_node_args(model), *args.node_arg]:
         node_cmd += ["-p", a]
-    log_path = tmp / f"{name}_node.log"
+    log_path = tmp / f"{tag}_node.log"
     t_launch = time.monotonic()
     with open(log_path, "w") as log:
         node = subprocess.Popen(node_cmd, env=env, cwd=str(REPO), stdout=log, stderr=subprocess.STDOUT)
@@ -269,7 +283,9 @@ def run_one(args, name: str, tmp: Path) -> dict:
     T = {c: tr["rows"][:, i] for i, c in enumerate(cols)}
     C = np.load(cons_out)
     cap, wfs = C["cap"], C["wfs"]
-    return analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_total)
+    r = analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_total, model)
+    r["model"] = model
+    return r
 
 
 def _cut_bag(bag: Path, n: int, out: Path) -> Path:
@@ -288,7 +304,7 @@ def _cut_bag(bag: Path, n: int, out: Path) -> Path:
     return out
 
 
-def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_total) -> dict:
+def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_total, model="myoarm") -> dict:
     sent = int(play["sent"])
     stamps_c = cap[:, 0]
     uniq, counts = np.unique(stamps_c, return_counts=True)
@@ -332,7 +348,7 @@ def analyse(args, name, play, T, cap, wfs, Q, offs, startup_s, rss, log_path, n_
     idx = np.searchsorted(offs[:sent], T["stamp"][comp] - t0_stamp)
     idx = np.clip(idx, 0, len(Q) - 1)
     opts = node_options(args.node_arg)
-    core = core_on(Q[idx], opts)
+    core = core_on(Q[idx], opts, model)
     node_ct = (T["c1"] - T["c0"])[comp] * 1e-9
     ratio = node_ct / np.maximum(core["total_s"], 1e-6)
     sizes = cap[:, 3]
@@ -405,13 +421,13 @@ def node_options(node_args):
     return params.build_runtime_config(v).options
 
 
-def core_on(Q, options) -> dict:
+def core_on(Q, options, model: str = "myoarm") -> dict:
     from wfs_ros import limit_blas_threads
     from wfs_ros.core.engine import CapacityEngine
     from wfs_ros.models import load_model
 
     limit_blas_threads()
-    eng = CapacityEngine(load_model("myoarm"), options, warm=True)
+    eng = CapacityEngine(load_model(model), options, warm=True)
     eng.compute(Q[0])  # JIT and one cold cycle, as the node does before answering
     eng.reset()
     tot = np.zeros(len(Q))
@@ -423,7 +439,7 @@ def core_on(Q, options) -> dict:
 def report(r: dict) -> str:
     s = r["stages_ms"]
     lines = [
-        f"== {r['recording']}: {r['sent']} inputs at 100 Hz, computed {r['computed']} "
+        f"== {r.get('model', 'myoarm')} / {r['recording']}: {r['sent']} inputs at 100 Hz, computed {r['computed']} "
         f"({100 * r['share_computed']:.1f} %), lost {r['lost']}, duplicated {r['duplicated']}; start-up "
         f"{r['startup_s']:.2f} s; node RSS max {r['node_rss_mb']['max']:.0f} MB",
         f"  {'stage':12s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}",
@@ -457,6 +473,13 @@ def main(argv=None) -> int:
     ap.add_argument("--consumer-depth", type=int, default=10)
     ap.add_argument("--max-samples", type=int, default=0, help="play only the first N samples (0 = all)")
     ap.add_argument("--node-arg", action="append", default=[], metavar="NAME:=VALUE")
+    ap.add_argument(
+        "--model",
+        nargs="+",
+        default=["myoarm"],
+        help="model specs run one after the other on each recording: myoarm, PATH.osim or surrogate:PATH.osim "
+        "(build the surrogate first: wfs surrogate build PATH.osim)",
+    )
     ap.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "25")))
     ap.add_argument("--drain-timeout", type=float, default=10.0)
     ap.add_argument("--json", type=Path, default=REPO / "out" / "bench_node.json")
@@ -472,9 +495,10 @@ def main(argv=None) -> int:
         "runs": [],
     }
     for name in args.recording:
-        r = run_one(args, name, tmp)
-        print(report(r), flush=True)
-        results["runs"].append(r)
+        for model in args.model:
+            r = run_one(args, name, tmp, model)
+            print(report(r), flush=True)
+            results["runs"].append(r)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=1, default=str))
     print(f"wrote {args.json} (machine shared; load {os.getloadavg()[0]:.1f})")

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.models.surrogate.fit import GridSpline, fit_grid, repair_spikes
-from wfs_ros.models.surrogate.sampling import BREAK_EPS, axis_nodes
+from wfs_ros.models.surrogate.build import fd_wanted, node_gradients
+from wfs_ros.models.surrogate.fit import GridSpline, fit_grid, line_derivatives, repair_spikes
+from wfs_ros.models.surrogate.sampling import BREAK_EPS, axis_nodes, stencil_derivative
 
 
 def _f(x, y, z):
@@ -78,3 +79,51 @@ def test_repair_spikes_replaces_isolated_failures_only():
     same, n0 = repair_spikes(nodes, F, 5e-3, plausible=(0.3, 3.0))
     assert n0 == 0
     np.testing.assert_array_equal(same, F)
+
+
+def test_stencil_derivative_steps_over_a_jump():
+    """Four points -h..2h of a smooth length with a jump in one interval: the derivative at 0 is
+    the smooth one whichever interval holds the jump; with two jumps it is NaN (unreliable)."""
+    h = 1e-3
+
+    def f(t):
+        return 0.2 + 0.03 * t + 0.4 * t**2
+
+    pts = np.array([-h, 0.0, h, 2 * h])
+    clean = f(pts)
+    assert stencil_derivative(clean, h, 1e-3) == pytest.approx(0.03, abs=1e-6)
+    for k in range(3):  # a 5 um jump in interval k (a 5 mm/rad error in a plain difference)
+        jumped = clean + 5e-6 * (np.arange(4) > k)
+        assert stencil_derivative(jumped, h, 1e-3) == pytest.approx(0.03, abs=2e-5), k
+    two = clean + 5e-6 * (np.arange(4) > 0) + 8e-6 * (np.arange(4) > 2)
+    assert np.isnan(stencil_derivative(two, h, 1e-3))
+    # one-sided at a range bound: points 0, h, 2h, 3h (or 0, -h, -2h, -3h)
+    assert stencil_derivative(f(np.arange(4) * h), h, 1e-3, side=1) == pytest.approx(0.03, abs=1e-6)
+    assert stencil_derivative(f(-np.arange(4) * h), h, 1e-3, side=-1) == pytest.approx(0.03, abs=1e-6)
+
+
+def test_gradients_at_the_nodes_do_not_smear_a_jump():
+    """A length with a 3 mm jump across a surface that is no grid line: the derivative of the
+    length fit is smeared over the cells around it, the node gradients are not (the nodes next
+    to the jump are flagged for finite differences, here given exactly; the others come from
+    1-D splines that stop short of them)."""
+    x = np.linspace(0.0, 1.0, 21)
+    y = np.linspace(0.0, 1.0, 17)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    surface = X + 0.3 * Y - 0.62  # the jump surface, crossing the grid obliquely
+    F = 0.2 + 0.05 * np.sin(2 * X) + 0.02 * Y**2 + 3e-3 * (surface > 0)
+    G = np.stack([0.1 * np.cos(2 * X), 0.04 * Y], axis=-1)
+    want, failed = fd_wanted([x, y], F[..., None], F[..., None], [[], []], 1e-4, 1e-3)
+    assert want.any() and not failed.any()
+    # every node within a cell of the surface is flagged, nodes far from it are not
+    assert want[np.abs(surface) < 0.03, 0].all()
+    assert not want[np.abs(surface) > 0.3, 0].any()
+    fd = np.where(want[..., None], G[:, :, None, :], np.nan)
+    spl = fit_grid([x, y], F[..., None], [[], []])
+    fallback = np.array([[spl.evaluate([a, b])[1:, 0] for b in y] for a in x])[:, :, None, :]
+    g = node_gradients([x, y], F[..., None], [[], []], want | failed, fd, fallback)
+    np.testing.assert_allclose(g[:, :, 0, :], G, atol=2e-4)
+    assert np.abs(fallback[:, :, 0, :] - G).max() > 5e-3  # the length fit's derivative smears the jump
+    # runs of fewer than 4 free nodes give NaN, excluded nodes NaN
+    d = line_derivatives([x, y], F[..., None], [[], []], want)
+    assert np.isnan(d[want[..., 0], 0]).all()

@@ -17,11 +17,22 @@ import numpy as np
 
 from ...conventions import COORDINATES
 from ..base import R_WORLD_FROM_OSIM
-from .fit import cubic_deviation, fit_grid, repair_spikes
-from .sampling import DEFAULT_BLOCKS, Layout, Task, analyse, axis_nodes, exact_model, grid_postures, run_task
+from .fit import cubic_deviation, fit_grid, line_derivatives, repair_spikes
+from .sampling import (
+    DEFAULT_BLOCKS,
+    GradTask,
+    Layout,
+    Task,
+    analyse,
+    axis_nodes,
+    exact_model,
+    grid_postures,
+    run_grad_task,
+    run_task,
+)
 
 #: version of the surrogate's cached data; a cache of another version is rebuilt
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 MapFn = Callable[[Callable, Iterable], Iterator]
 
@@ -43,14 +54,33 @@ class Settings:
     #: a sample farther than this (m) from the cubic through its neighbours marks OpenSim's
     #: length as jumping there (see :func:`rough_nodes`)
     rough_length: float = 1e-3
+    #: blocks whose moment arms are fitted from sampled gradients rather than as the derivative
+    #: of the length fit (see :func:`node_gradients`): the shoulder, where OpenSim's wrapped
+    #: lengths jump within grid cells
+    gradient_blocks: tuple[int, ...] = (0,)
+    #: a sample farther than this (m) from the cubic through its neighbours gets its gradient
+    #: by finite differences of the exact backend (step ``fd_step`` rad)
+    fd_length: float = 1e-4
+    fd_step: float = 1e-3
 
     @classmethod
     def coarse(cls) -> Settings:
         """A quick, low-resolution surrogate (tests)."""
-        return cls(steps_deg=((20.0, 20.0, 20.0), (12.0, 12.0), (8.0, 8.0)), spike_length=2e-2, spike_direction=0.5)
+        return cls(
+            steps_deg=((20.0, 20.0, 20.0), (12.0, 12.0), (8.0, 8.0)),
+            spike_length=2e-2,
+            spike_direction=0.5,
+            fd_length=3e-3,
+        )
 
     def key(self) -> dict:
-        return {"steps_deg": [list(s) for s in self.steps_deg], "blocks": [list(b) for b in self.blocks]}
+        return {
+            "steps_deg": [list(s) for s in self.steps_deg],
+            "blocks": [list(b) for b in self.blocks],
+            "gradient_blocks": list(self.gradient_blocks),
+            "fd_length": self.fd_length,
+            "fd_step": self.fd_step,
+        }
 
 
 def _chunks(q: np.ndarray, size: int) -> list[np.ndarray]:
@@ -68,6 +98,35 @@ def rough_nodes(nodes, raw: np.ndarray, repaired: np.ndarray, threshold: float) 
     for a in range(len(nodes)):
         out |= np.roll(rough, 1, axis=a) | np.roll(rough, -1, axis=a)
     return out
+
+
+def fd_wanted(nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, step: float):
+    """(grid..., muscles) bool: samples whose gradient is taken by finite differences of the
+    exact backend: farther than ``threshold`` from the cubic through their neighbours along some
+    axis (next to a jump of OpenSim's length, or on a branch too narrow for the grid), with a
+    sound sample of their own (not repaired) and not within 3 steps of a path knot.  Also
+    returns the samples that were repaired (failed wraps)."""
+    failed = ~np.isfinite(raw) | (np.abs(np.nan_to_num(raw, nan=np.inf) - repaired) > 0)
+    dmax, _ = cubic_deviation(nodes, np.where(failed, np.nan, raw))
+    want = (dmax > threshold) & ~failed
+    for a, x in enumerate(nodes):
+        near = np.zeros(len(x), dtype=bool)
+        for b in breaks[a]:
+            near |= np.abs(np.asarray(x) - b) < 3 * step
+        shape = [1] * raw.ndim
+        shape[a] = len(x)
+        want &= ~near.reshape(shape)
+    return want, failed
+
+
+def node_gradients(nodes, lengths, breaks, exclude, fd, fallback) -> np.ndarray:
+    """(grid..., muscles, d) path-length gradients at the grid nodes: the exact backend's finite
+    differences ``fd`` where they are finite; else the derivative along each axis of 1-D splines
+    through the runs of ``lengths`` between ``exclude``d nodes (so not across a jump); else
+    ``fallback`` (the derivative of the tensor-spline length fit)."""
+    g = line_derivatives(nodes, lengths, breaks, exclude)
+    g = np.where(np.isfinite(fd), fd, g)
+    return np.where(np.isfinite(g), g, fallback)
 
 
 def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None = None, progress: bool = True):
@@ -111,6 +170,7 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
     groups_meta = []
     repaired = {}
     t2 = time.perf_counter()
+    data = {}
     for k, _blk, musc, cj, bodies, nodes, _q in plans:
         shape = tuple(len(x) for x in nodes)
         lengths = np.concatenate([r["lengths"] for r in results[k]]).reshape(*shape, len(musc))
@@ -123,6 +183,41 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
         rough = rough_nodes(nodes, raw, lengths, settings.rough_length)
         cols, n_c = repair_spikes(nodes, cols, settings.spike_direction, gross=settings.gross_direction)
         repaired[f"block{k}"] = {"lengths": n_l, "cjrf": n_c}
+        grad = None
+        if k in settings.gradient_blocks and musc:
+            want, failed = fd_wanted(nodes, raw, lengths, breaks_of[k], settings.fd_length, settings.fd_step)
+            grad = (want, failed)
+        data[k] = (lengths, cols, poses, rough, grad)
+    # finite-difference gradients of the exact backend where the grid cannot resolve the lengths
+    gtasks, gowner = [], []
+    for k, blk, musc, _cj, _bodies, _nodes, q in plans:
+        if data[k][4] is None:
+            continue
+        want = data[k][4][0].reshape(len(q), len(musc))
+        rows = np.flatnonzero(want.any(axis=1))
+        for c in range(0, len(rows), settings.chunk):
+            r = rows[c : c + settings.chunk]
+            gtasks.append(
+                GradTask(
+                    osim=str(osim), q=q[r], coords=tuple(blk), muscles=tuple(musc), mask=want[r], step=settings.fd_step
+                )
+            )
+            gowner.append((k, r))
+    fd_of = {
+        k: np.full((len(p[6]), len(p[2]), len(p[1])), np.nan) for k, p in enumerate(plans) if data[k][4] is not None
+    }
+    n_fd = int(sum(t.mask.sum() for t in gtasks))
+    t3 = time.perf_counter()
+    with tqdm(
+        total=sum(len(t.q) for t in gtasks), desc="surrogate: gradients", unit="posture", disable=not progress
+    ) as bar:
+        for (k, r), res in zip(gowner, mapper(run_grad_task, gtasks)):
+            fd_of[k][r] = res
+            bar.update(len(r))
+    t_grad = time.perf_counter() - t3
+    t_sample += t_grad
+    for k, blk, musc, cj, bodies, nodes, _q in plans:
+        lengths, cols, poses, rough, grad = data[k]
         unit = np.zeros(len(cj), dtype=bool)
         if cj:
             unit = np.abs(np.linalg.norm(cols.reshape(-1, 3, len(cj)), axis=1) - 1.0).max(axis=0) < 1e-6
@@ -130,6 +225,15 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
         if values.shape[-1] == 0:
             continue
         spl = fit_grid(nodes, values, breaks_of[k])
+        if grad is not None:
+            want, failed = grad
+            shape = lengths.shape
+            mesh = np.stack(np.meshgrid(*nodes, indexing="ij"), axis=-1).reshape(-1, len(blk))
+            fallback = np.array([spl.evaluate(x)[1:, : len(musc)].T for x in mesh]).reshape(*shape, len(blk))
+            fd = fd_of[k].reshape(*shape, len(blk))
+            g = node_gradients(nodes, lengths, breaks_of[k], want | failed, fd, fallback)
+            values = np.concatenate([values, g.reshape(*shape[:-1], -1)], axis=-1)
+            spl = fit_grid(nodes, values, breaks_of[k])
         prefix = f"b{k}_"
         arrays.update(spl.to_arrays(prefix))
         arrays[f"{prefix}rough"] = rough
@@ -144,9 +248,10 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
                 "cjrf_unit": [bool(u) for u in unit],
                 "bodies": [list(b) for b in bodies],
                 "breaks": breaks_of[k],
+                "gradient": grad is not None,
             }
         )
-    t_fit = time.perf_counter() - t2
+    t_fit = time.perf_counter() - t2 - t_grad
     meta = _model_meta(m, layout)
     meta.update(
         {
@@ -158,6 +263,8 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
                 "grid_shapes": [[len(x) for x in p[5]] for p in plans],
                 "analyse_s": round(t_analyse, 2),
                 "sample_s": round(t_sample, 2),
+                "gradient_s": round(t_grad, 2),
+                "fd_gradients": n_fd,
                 "fit_s": round(t_fit, 2),
                 "total_s": round(time.perf_counter() - t0, 2),
                 "repaired_samples": repaired,

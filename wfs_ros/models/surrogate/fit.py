@@ -338,3 +338,44 @@ def _neighbours(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             j += 1
         right[i] = j if j < n else i
     return left, right
+
+
+def line_derivatives(
+    nodes: Sequence[np.ndarray], values: np.ndarray, breaks: Sequence[Sequence[float]], exclude: np.ndarray
+) -> np.ndarray:
+    """(n_0, ..., n_{d-1}, C, d): the partial derivatives of ``values`` at the grid nodes along
+    each axis, from 1-D interpolating cubic splines through the runs of nodes not in ``exclude``
+    (same shape as ``values``) within each spline piece (split at ``breaks``); NaN at excluded
+    nodes and in runs of fewer than 4 nodes.  No run crosses an excluded node, so a jump of the
+    values next to excluded nodes does not reach the derivatives of the others."""
+    v = np.asarray(values, dtype=float)
+    ex = np.asarray(exclude, dtype=bool)
+    out = np.full(v.shape + (len(nodes),), np.nan)
+    for a, x in enumerate(nodes):
+        x = np.asarray(x, dtype=float)
+        n = len(x)
+        vm = np.moveaxis(v, a, 0).reshape(n, -1)
+        em = np.moveaxis(ex, a, 0).reshape(n, -1)
+        dm = np.full(vm.shape, np.nan)
+        bounds = [-np.inf, *sorted(breaks[a]), np.inf]
+        for p, sel in enumerate(piece_nodes(x, breaks[a])):
+            inside = np.flatnonzero((x > bounds[p]) & (x < bounds[p + 1]))
+            twins = inside[~np.isin(inside, sel)]
+            pat, inv = np.unique(em[sel], axis=1, return_inverse=True)
+            inv = np.asarray(inv).reshape(-1)
+            for u in range(pat.shape[1]):
+                cols = np.flatnonzero(inv == u)
+                free = ~pat[:, u]
+                # runs of consecutive free nodes of the piece
+                edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(int), [0]])))
+                for s0, s1 in zip(edges[::2], edges[1::2]):
+                    if s1 - s0 < 4:
+                        continue
+                    idx = sel[s0:s1]
+                    spl = make_interp_spline(x[idx], vm[np.ix_(idx, cols)], k=3, axis=0)
+                    dm[np.ix_(idx, cols)] = spl.derivative()(x[idx])
+            for t in twins:
+                k = sel[np.argmin(np.abs(x[sel] - x[t]))]
+                dm[t] = dm[k]
+        out[..., a] = np.moveaxis(dm.reshape((n,) + tuple(np.delete(v.shape, a))), 0, a)
+    return out

@@ -57,7 +57,8 @@ class SurrogateArmModel(ArmModel):
             blk = self.blocks[int(g["block"])]
             spl = GridSpline.from_arrays(arrays, g["prefix"], len(blk))
             nl, nc, nb = len(g["muscles"]), len(g["cjrf"]), len(g["bodies"])
-            if spl.coefs.shape[-1] != nl + 3 * nc + 12 * nb:
+            ng = nl * len(blk) if g.get("gradient") else 0
+            if spl.coefs.shape[-1] != nl + 3 * nc + 12 * nb + ng:
                 raise ValueError("surrogate spline channels do not match its layout")
             nodes = [np.asarray(arrays[f"{g['prefix']}nodes{a}"], dtype=float) for a in range(len(blk))]
             rough = np.asarray(arrays[f"{g['prefix']}rough"], dtype=bool)
@@ -72,6 +73,7 @@ class SurrogateArmModel(ArmModel):
                     np.asarray(g["cjrf"], dtype=int),
                     np.asarray(g["cjrf_unit"], dtype=bool),
                     [tuple(b) for b in g["bodies"]],
+                    bool(ng),
                 )
             )
         self._bodies = [(b, r, int(k)) for b, r, k in meta["bodies"]]
@@ -130,10 +132,13 @@ class SurrogateArmModel(ArmModel):
         L = np.zeros((nm, N_COORDS))
         C = np.zeros((3, nm))
         rel = {}
-        for blk, spl, mus, cj, unit, bodies in self._groups:
+        for blk, spl, mus, cj, unit, bodies, grad in self._groups:
             out = spl.evaluate(q[blk])  # (d+1, channels)
             nl, nc = len(mus), len(cj)
-            if nl:
+            if grad:
+                g0 = nl + 3 * nc + 12 * len(bodies)
+                L[mus[:, None], blk[None, :]] = out[0, g0:].reshape(nl, len(blk))
+            elif nl:
                 L[mus[:, None], blk[None, :]] = out[1:, :nl].T
             if nc:
                 cols = out[0, nl : nl + 3 * nc].reshape(3, nc)
@@ -142,7 +147,7 @@ class SurrogateArmModel(ArmModel):
                     cols[:, unit] /= np.where(n > 0, n, 1.0)
                 C[:, cj] = cols
             if bodies:
-                poses = out[:, nl + 3 * nc :].reshape(len(blk) + 1, len(bodies), 3, 4)
+                poses = out[:, nl + 3 * nc : nl + 3 * nc + 12 * len(bodies)].reshape(len(blk) + 1, len(bodies), 3, 4)
                 for b, name in enumerate(bodies):
                     rel[name[0]] = (blk, poses[:, b])
         world: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -215,7 +220,7 @@ class SurrogateArmModel(ArmModel):
         """Fitted path lengths (m) at ``q``: one term per block a muscle crosses."""
         q = self.check_q(q)
         out = -(self._n_blocks_of - 1) * self._base_lengths
-        for blk, spl, mus, _, _, _ in self._groups:
+        for blk, spl, mus, *_ in self._groups:
             if len(mus):
                 out[mus] += spl.evaluate(q[blk])[0, : len(mus)]
         # muscles crossing no block keep their (constant) base length

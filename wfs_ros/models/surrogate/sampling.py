@@ -115,6 +115,85 @@ def run_task(task: Task) -> dict[str, np.ndarray]:
     return {"lengths": lengths, "cjrf": cols, "poses": poses}
 
 
+@dataclass(frozen=True)
+class GradTask:
+    """Grid nodes at which to take the path-length gradient over a block's coordinates by
+    finite differences (picklable, for a process pool)."""
+
+    osim: str
+    q: np.ndarray  # (n, 7) rad
+    coords: tuple[int, ...]  # the block's coordinates
+    muscles: tuple[int, ...]  # the block's muscles
+    mask: np.ndarray  # (n, len(muscles)) bool: which muscles' gradients are wanted at each node
+    step: float = 1e-3
+    threshold: float = 1e-3
+
+
+def stencil_derivative(l: np.ndarray, h: float, thr: float, side: int = 0) -> np.ndarray:
+    """Derivative at point 0 from lengths ``l`` (..., 4), jump-robust; NaN where unreliable.
+
+    ``side`` 0: the points are -h, 0, h, 2h; three interval slopes of a smooth length vary
+    linearly (second difference <= ``thr``) and the cubic through the four points gives the
+    derivative; otherwise the interval whose slope is farthest from the others' is taken as a
+    jump of OpenSim's length and the derivative comes from the points beyond it (NaN if the
+    other two slopes still disagree by more than ``3 thr``: a second jump).  ``side`` +1 / -1: the points are
+    0, h, 2h, 3h / 0, -h, -2h, -3h (at a range bound: the in-range one-sided derivative)."""
+    l = np.asarray(l, dtype=float)
+    if side:
+        s = side * np.diff(l, axis=-1) / h
+        d = side * (-11 * l[..., 0] + 18 * l[..., 1] - 9 * l[..., 2] + 2 * l[..., 3]) / (6 * h)
+        ok = np.abs(s[..., 0] - 2 * s[..., 1] + s[..., 2]) <= thr
+        return np.where(ok, d, np.nan)
+    a, b, c, e = (l[..., k] for k in range(4))
+    s = np.diff(l, axis=-1) / h
+    smooth = np.abs(s[..., 0] - 2 * s[..., 1] + s[..., 2]) <= thr
+    d = (-2 * a - 3 * b + 6 * c - e) / (6 * h)
+    med = np.median(s, axis=-1)
+    k = np.argmax(np.abs(s - med[..., None]), axis=-1)
+    alt = np.select(
+        [k == 0, k == 1],
+        [(-3 * b + 4 * c - e) / (2 * h), 0.75 * s[..., 0] + 0.25 * s[..., 2]],
+        (c - a) / (2 * h),
+    )
+    rest = np.where(k[..., None] == np.arange(3), np.nan, s)
+    agree = (np.nanmax(rest, axis=-1) - np.nanmin(rest, axis=-1)) <= 3 * thr
+    return np.where(smooth, d, np.where(agree, alt, np.nan))
+
+
+def run_grad_task(task: GradTask) -> np.ndarray:
+    """(n, len(muscles), len(coords)) path-length gradients (m/rad) of ``task``; NaN where not
+    wanted, where a finite-difference point leaves the range or OpenSim's length is unreliable."""
+    m = exact_model(task.osim)
+    lo, hi = m.ranges[:, 0], m.ranges[:, 1]
+    h = task.step
+    out = np.full((len(task.q), len(task.muscles), len(task.coords)), np.nan)
+    paths = [m._paths[i] for i in task.muscles]
+    for r, q in enumerate(np.asarray(task.q, dtype=float)):
+        want = np.flatnonzero(task.mask[r])
+        if not want.size:
+            continue
+
+        def lengths(x, want=want):
+            m._apply_full(m.full_q(x))
+            return np.array([paths[i].getLength(m._state) for i in want])
+
+        l0 = lengths(q)
+        for c, j in enumerate(task.coords):
+            e = np.zeros(N_COORDS)
+            e[j] = h
+            if q[j] - h >= lo[j] and q[j] + 2 * h <= hi[j]:
+                side, ks = 0, (-1, 0, 1, 2)
+            elif q[j] + 3 * h <= hi[j]:
+                side, ks = 1, (0, 1, 2, 3)
+            elif q[j] - 3 * h >= lo[j]:
+                side, ks = -1, (0, -1, -2, -3)
+            else:
+                continue
+            ls = np.column_stack([l0 if k == 0 else lengths(q + k * e) for k in ks])
+            out[r, want, c] = stencil_derivative(ls, h, task.threshold, side)
+    return out
+
+
 # ------------------------------------------------------------------------------ layout
 @dataclass
 class Layout:
