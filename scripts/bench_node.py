@@ -428,6 +428,8 @@ def core_on(Q, options, model: str = "myoarm") -> dict:
 
     limit_blas_threads()
     eng = CapacityEngine(load_model(model), options, warm=True)
+    # the node clamps postures outside the model's ranges (out_of_range: clamp, config/wfs.yaml)
+    Q = np.clip(Q, eng.model.ranges[:, 0], eng.model.ranges[:, 1])
     eng.compute(Q[0])  # JIT and one cold cycle, as the node does before answering
     eng.reset()
     tot = np.zeros(len(Q))
