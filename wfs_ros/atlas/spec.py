@@ -11,16 +11,18 @@ Posture sources (exactly one per atlas):
         elbow_flexion: 90
 
   The postures are visited in serpentine (boustrophedon) order, so consecutive postures differ by
-  one step of one coordinate and a warm-started engine stays warm across row ends.
+  one step of one coordinate and a warm-started engine stays warm across row ends.  The last
+  coordinate of ``order`` (default: the swept ones in :data:`COORDINATES` order) varies fastest;
+  ``order: [shoulder_rot, elv_angle]`` sweeps ``elv_angle`` within each ``shoulder_rot`` value.
 * **random**: ``N`` postures drawn uniformly (``numpy.random.default_rng(seed)``) over the
   intersection of the models' coordinate ranges, in draw order.
 * **recording**: every joint state of a rosbag2 bag (``sensor_msgs/msg/JointState``) or a CSV file,
   in time order.  Joint names map to coordinates as in the node (``<coordinate>`` or
-  ``<coordinate>_r``; extra joints are ignored); a message without all seven coordinates becomes a
+  ``<coordinate>_r``, for a left arm ``<coordinate>_l``; extra joints are ignored); a message without all seven coordinates becomes a
   ``rejected`` row, a position outside a model's range is clamped (status ``clamped``).
 
   CSV: a header line, one row per sample, positions in radians.  Joint columns are named
-  ``<coordinate>``, ``<coordinate>_r`` or ``q_<coordinate>``; an optional time column is ``t``,
+  ``<coordinate>``, ``<coordinate>_r`` (left arm: ``_l``) or ``q_<coordinate>``; an optional time column is ``t``,
   ``time`` or ``t_s`` (seconds) or ``stamp_ns`` (nanoseconds).
 
 Chunks are runs of ``chunk_size`` consecutive postures of one model.  A chunk's identity is the
@@ -30,7 +32,6 @@ changed spec never reuses another spec's results.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -46,7 +47,6 @@ from ..conventions import COORDINATES, N_COORDS, NAMED_DIRECTIONS
 SCHEMA_VERSION = 1
 DEFAULT_CHUNK_SIZE = 64
 MAX_POSTURES = 50_000_000  # per model; the posture array of a source is held in memory
-TIME_COLUMNS_S = ("t", "time", "t_s")
 
 
 class AtlasError(ValueError):
@@ -201,9 +201,9 @@ def load_grid_spec(grid) -> dict:
         data = grid
     if not isinstance(data, Mapping):
         raise AtlasError("grid spec: expected a mapping with 'grid' (and optionally 'fixed')")
-    unknown = set(data) - {"grid", "fixed"}
+    unknown = set(data) - {"grid", "fixed", "order"}
     if unknown:
-        raise AtlasError(f"grid spec: unknown key(s) {sorted(unknown)}; use 'grid' and 'fixed'")
+        raise AtlasError(f"grid spec: unknown key(s) {sorted(unknown)}; use 'grid', 'fixed' and 'order'")
     swept = data.get("grid") or {}
     fixed = data.get("fixed") or {}
     if not isinstance(swept, Mapping) or not isinstance(fixed, Mapping):
@@ -218,7 +218,16 @@ def load_grid_spec(grid) -> dict:
         raise AtlasError(f"grid spec: {sorted(both)} both swept and fixed")
     axes = {c: _axis(c, swept[c]) for c in COORDINATES if c in swept}
     held = {c: _number(fixed[c], f"fixed.{c}") for c in COORDINATES if c in fixed}
-    return {"grid": {c: v.tolist() for c, v in axes.items()}, "fixed": held}
+    out = {"grid": {c: v.tolist() for c, v in axes.items()}, "fixed": held}
+    order = data.get("order")
+    if order is not None:
+        if isinstance(order, str) or not isinstance(order, Sequence) or sorted(map(str, order)) != sorted(axes):
+            raise AtlasError(
+                f"grid spec: 'order' must list the swept coordinates {list(axes)} once each, got {order!r}"
+            )
+        if list(order) != list(axes):  # the default order stays out of the spec (and its hash)
+            out["order"] = [str(c) for c in order]
+    return out
 
 
 def serpentine_indices(sizes: Sequence[int], start: int, stop: int) -> np.ndarray:
@@ -259,7 +268,7 @@ def grid_source(grid, ranges_list: Sequence[np.ndarray], model_names: Sequence[s
                 )
     lo = np.max([r[:, 0] for r in ranges_list], axis=0)
     hi = np.min([r[:, 1] for r in ranges_list], axis=0)
-    swept = [c for c in COORDINATES if c in axes_deg]
+    swept = list(spec.get("order", axes_deg))  # slowest first, the last varies fastest
     sizes = [len(axes_deg[c]) for c in swept]
     idx = serpentine_indices(sizes, 0, total)
     q = np.zeros((total, N_COORDS))
@@ -296,127 +305,6 @@ def random_source(n, seed, ranges_list: Sequence[np.ndarray]) -> Source:
     return Source(kind="random", description=desc, q=q, reason=[""] * int(n))
 
 
-def _coordinate_of(name: str) -> str | None:
-    for prefix in ("q_",):
-        if name.startswith(prefix) and name[len(prefix) :] in COORDINATES:
-            return name[len(prefix) :]
-    if name in COORDINATES:
-        return name
-    if name.endswith("_r") and name[:-2] in COORDINATES:
-        return name[:-2]
-    return None
-
-
-def _map_joint_state(names: Sequence[str], positions) -> tuple[np.ndarray, str]:
-    """7 coordinates from a joint state (NaN where missing) and the reason if it is unusable."""
-    q = np.full(N_COORDS, np.nan)
-    src: dict[str, str] = {}
-    pos = np.asarray(positions, dtype=float).reshape(-1)
-    if len(pos) != len(names):
-        return q, f"{len(pos)} positions for {len(names)} joint names"
-    for n, v in zip(names, pos):
-        c = _coordinate_of(str(n))
-        if c is None:
-            continue
-        if c in src:
-            return np.full(N_COORDS, np.nan), f"joints {src[c]!r} and {n!r} both map to coordinate {c!r}"
-        src[c] = str(n)
-        q[COORDINATES.index(c)] = v
-    missing = [c for c in COORDINATES if c not in src]
-    if missing:
-        return q, f"missing coordinate(s) {missing}"
-    bad = [c for c, v in zip(COORDINATES, q) if not math.isfinite(v)]
-    if bad:
-        return q, f"non-finite position for {bad}"
-    return q, ""
-
-
-def _recording(kind: str, path, qs, reasons, t_s, stamp_ns) -> Source:
-    if not qs:
-        raise AtlasError(f"recording {path} holds no joint states")
-    desc = {"kind": kind, "file_sha256": _recording_digest(Path(path)), "n": len(qs)}
-    extra = {"t_s": np.asarray(t_s, float)}
-    if stamp_ns is not None:
-        extra["stamp_ns"] = np.asarray(stamp_ns, np.int64)
-    return Source(kind=kind, description=desc, q=np.array(qs), reason=list(reasons), extra=extra)
-
-
-def _recording_digest(path: Path) -> str:
-    if path.is_dir():
-        h = hashlib.sha256()
-        for f in sorted(p for p in path.rglob("*") if p.is_file()):
-            h.update(f.relative_to(path).as_posix().encode())
-            h.update(_file_digest(f).encode())
-        return h.hexdigest()
-    return _file_digest(path)
-
-
-def bag_source(path) -> Source:
-    from ..apps.playback.bag import BagError, read_joint_states
-
-    try:
-        records = read_joint_states(path)
-    except BagError as exc:
-        raise AtlasError(str(exc).strip().splitlines()[0]) from None
-    qs, reasons = [], []
-    for r in records:
-        q, why = _map_joint_state(r.names, r.positions)
-        qs.append(q)
-        reasons.append(why)
-    stamps = [int(r.stamp_ns) for r in records]
-    t0 = stamps[0] if stamps else 0
-    return _recording("bag", path, qs, reasons, [(s - t0) * 1e-9 for s in stamps], stamps)
-
-
-def csv_source(path) -> Source:
-    p = Path(path)
-    if not p.is_file():
-        raise AtlasError(f"CSV recording not found: {path}")
-    with open(p, newline="") as f:
-        rows = list(csv.reader(f))
-    rows = [r for r in rows if r and any(x.strip() for x in r)]
-    if not rows:
-        raise AtlasError(f"recording {path} is empty")
-    header = [h.strip() for h in rows[0]]
-    cols: dict[str, int] = {}
-    for j, h in enumerate(header):
-        c = _coordinate_of(h)
-        if c is not None:
-            if c in cols:
-                raise AtlasError(f"CSV {path}: columns {header[cols[c]]!r} and {h!r} both map to {c!r}")
-            cols[c] = j
-    missing = [c for c in COORDINATES if c not in cols]
-    if missing:
-        raise AtlasError(f"CSV {path}: no column for coordinate(s) {missing} (header {header[:12]})")
-    t_col = next((header.index(h) for h in TIME_COLUMNS_S if h in header), None)
-    ns_col = header.index("stamp_ns") if "stamp_ns" in header else None
-    qs, reasons, times, stamps = [], [], [], []
-    for k, r in enumerate(rows[1:]):
-        why = ""
-        q = np.full(N_COORDS, np.nan)
-        try:
-            for c, j in cols.items():
-                q[COORDINATES.index(c)] = float(r[j])
-        except (IndexError, ValueError) as exc:
-            why = f"CSV line {k + 2}: {exc}"
-        if not why and not np.all(np.isfinite(q)):
-            why = f"non-finite position for {[c for c, v in zip(COORDINATES, q) if not math.isfinite(v)]}"
-        try:
-            t = float(r[t_col]) if t_col is not None else (int(r[ns_col]) * 1e-9 if ns_col is not None else float(k))
-            s = int(r[ns_col]) if ns_col is not None else None
-        except (IndexError, ValueError):
-            t, s = float("nan"), None
-        qs.append(q)
-        reasons.append(why)
-        times.append(t)
-        stamps.append(s)
-    if not qs:
-        raise AtlasError(f"recording {path} holds a header but no samples")
-    t0 = next((t for t in times if math.isfinite(t)), 0.0)
-    st = stamps if ns_col is not None and all(s is not None for s in stamps) else None
-    return _recording("csv", path, qs, reasons, [t - t0 for t in times], st)
-
-
 # -- the whole spec -----------------------------------------------------------------------------
 @dataclass
 class AtlasSpec:
@@ -428,9 +316,10 @@ class AtlasSpec:
     direction_columns: list[str]
     options: dict  # WFSOptions fields
     chunk_size: int = DEFAULT_CHUNK_SIZE
+    side: str = "right"  # 'left': every model mirrored (wfs_ros.models.mirror)
 
     def description(self) -> dict:
-        return {
+        d = {
             "schema": SCHEMA_VERSION,
             "models": [{"spec": m, "id": i} for m, i in zip(self.models, self.model_ids)],
             "source": self.source.description,
@@ -438,6 +327,9 @@ class AtlasSpec:
             "options": self.options,
             "chunk_size": self.chunk_size,
         }
+        if self.side != "right":  # a right-arm spec keeps the hash it had before sides existed
+            d["side"] = self.side
+        return d
 
     def digest(self) -> str:
         blob = json.dumps(self.description(), sort_keys=True, separators=(",", ":"), default=float)
@@ -483,8 +375,6 @@ __all__ = [
     "serpentine_indices",
     "grid_source",
     "random_source",
-    "bag_source",
-    "csv_source",
     "load_grid_spec",
     "options_dict",
 ]
