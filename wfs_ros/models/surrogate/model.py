@@ -99,21 +99,6 @@ class SurrogateArmModel(ArmModel):
         if body not in names:
             raise ModelError(f"hand_point body {body!r} is not a moving body of the surrogate ({sorted(names)})")
         return body, point
-        if isinstance(hand_point, Mapping):
-            body, point = hand_point.get("body", body), hand_point.get("point")
-        elif isinstance(hand_point, (tuple, list)) and len(hand_point) == 2 and isinstance(hand_point[0], str):
-            body, point = hand_point
-        else:
-            point = hand_point
-        try:
-            point = np.asarray(point, dtype=float).reshape(3)
-        except (TypeError, ValueError) as exc:
-            raise ModelError(f"hand_point must be 3 numbers (m), got {hand_point!r}") from exc
-        if not np.all(np.isfinite(point)):
-            raise ModelError("hand_point contains NaN or inf")
-        if body not in names:
-            raise ModelError(f"hand_point body {body!r} is not a moving body of the surrogate ({sorted(names)})")
-        return body, point
 
     @staticmethod
     def _resolve_landmarks(landmarks):
