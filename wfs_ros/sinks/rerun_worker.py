@@ -80,12 +80,7 @@ class RerunWorker:
                 self._log(*job)
                 self.logged += 1
             except Exception as exc:  # noqa: BLE001 - a sink problem never stops the node
-                self.errors += 1
-                if self.on_error is not None:
-                    try:
-                        self.on_error(exc)
-                    except Exception:  # noqa: BLE001 - a failing error handler never stops the logging thread
-                        pass
+                self._report(exc)
             with self._cv:
                 self.log_times.append(time.perf_counter() - t0)
 
@@ -93,12 +88,15 @@ class RerunWorker:
         try:
             self.sink.flush()
         except Exception as exc:  # noqa: BLE001 - a sink problem never stops the node
-            self.errors += 1
-            if self.on_error is not None:
-                try:
-                    self.on_error(exc)
-                except Exception:  # noqa: BLE001 - a failing error handler never stops the logging thread
-                    pass
+            self._report(exc)
+
+    def _report(self, exc: Exception) -> None:
+        self.errors += 1
+        if self.on_error is not None:
+            try:
+                self.on_error(exc)
+            except Exception:  # noqa: BLE001 - a failing error handler never stops the logging thread
+                pass
 
     def _log(self, stamp_s, cycle, unconstrained, scale, jrf_direction, info) -> None:
         if scale is not None:
