@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.models.surrogate.build import fd_wanted, node_gradients
+from wfs_ros.models.surrogate.build import fd_wanted, node_gradients, repair_gradients
 from wfs_ros.models.surrogate.fit import GridSpline, fit_grid, line_derivatives, repair_spikes
-from wfs_ros.models.surrogate.sampling import BREAK_EPS, axis_nodes, stencil_derivative
+from wfs_ros.models.surrogate.sampling import BREAK_EPS, axis_nodes, stencil_derivative, stencil_side
 
 
 def _f(x, y, z):
@@ -102,6 +102,18 @@ def test_stencil_derivative_steps_over_a_jump():
     assert stencil_derivative(f(-np.arange(4) * h), h, 1e-3, side=-1) == pytest.approx(0.03, abs=1e-6)
 
 
+def test_stencil_side_keeps_off_range_bounds_and_knots():
+    h = 1e-3
+    assert stencil_side(0.5, h, 0.0, 1.0) == 0
+    assert stencil_side(0.0, h, 0.0, 1.0) == 1  # at the lower bound: 0..3h
+    assert stencil_side(1.0 - h, h, 0.0, 1.0) == -1  # 2h would leave the range
+    # next to a knot the stencil lies on the posture's own side of it
+    assert stencil_side(0.5 - 1e-6, h, 0.0, 1.0, [0.5]) == -1
+    assert stencil_side(0.5 + 1e-6, h, 0.0, 1.0, [0.5]) == 1
+    assert stencil_side(0.5 - 2.5 * h, h, 0.0, 1.0, [0.5]) == 0  # the knot is beyond 2h
+    assert stencil_side(0.5, h, 0.5 - h / 2, 0.5 + 2.5 * h) is None  # no room either side
+
+
 def test_gradients_at_the_nodes_do_not_smear_a_jump():
     """A length with a 3 mm jump across a surface that is no grid line: the derivative of the
     length fit is smeared over the cells around it, the node gradients are not (the nodes next
@@ -113,10 +125,13 @@ def test_gradients_at_the_nodes_do_not_smear_a_jump():
     surface = X + 0.3 * Y - 0.62  # the jump surface, crossing the grid obliquely
     F = 0.2 + 0.05 * np.sin(2 * X) + 0.02 * Y**2 + 3e-3 * (surface > 0)
     G = np.stack([0.1 * np.cos(2 * X), 0.04 * Y], axis=-1)
-    want, failed = fd_wanted([x, y], F[..., None], F[..., None], [[], []], 1e-4, 1e-3)
+    want, failed = fd_wanted([x, y], F[..., None], F[..., None], [[], []], 1e-4, dilate=1)
     assert want.any() and not failed.any()
-    # every node within a cell of the surface is flagged, nodes far from it are not
-    assert want[np.abs(surface) < 0.03, 0].all()
+    # every node within two cells of the surface is flagged (one more node along each axis
+    # than those off the cubic), nodes far from it are not
+    assert want[np.abs(surface) < 0.08, 0].all()
+    bare, _ = fd_wanted([x, y], F[..., None], F[..., None], [[], []], 1e-4, dilate=0)
+    assert bare.sum() < want.sum()
     assert not want[np.abs(surface) > 0.3, 0].any()
     fd = np.where(want[..., None], G[:, :, None, :], np.nan)
     spl = fit_grid([x, y], F[..., None], [[], []])
@@ -127,3 +142,25 @@ def test_gradients_at_the_nodes_do_not_smear_a_jump():
     # runs of fewer than 4 free nodes give NaN, excluded nodes NaN
     d = line_derivatives([x, y], F[..., None], [[], []], want)
     assert np.isnan(d[want[..., 0], 0]).all()
+
+
+def test_unsound_node_gradients_are_replaced_a_change_across_a_surface_is_kept():
+    """A node gradient taken inside a tiny wrap failure (an outlier along every axis), and the
+    gradients at failed samples, are filled from the neighbours; a moment arm that changes
+    across a surface (a wrap engaging) is left as it is."""
+    x = np.linspace(0.0, 1.0, 21)
+    y = np.linspace(0.0, 1.0, 17)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    G = np.stack([0.1 * np.cos(2 * X) + 0.02 * (X + 0.3 * Y > 0.62), 0.04 * Y], axis=-1)[:, :, None, :]
+    g = G.copy()
+    g[5, 4, 0, 0] += 0.05  # a failure's slope
+    failed = np.zeros(G.shape[:-1], dtype=bool)
+    failed[14, 12, 0] = True
+    g[14, 12, 0, :] = 1.0  # whatever the exact backend gave there
+    fixed, n, bad = repair_gradients([x, y], g, failed, 5e-3, 3e-2)
+    assert bad[5, 4, 0] and bad[14, 12, 0] and n >= 3
+    np.testing.assert_allclose(fixed[5, 4, 0], G[5, 4, 0], atol=3e-3)
+    np.testing.assert_allclose(fixed[14, 12, 0], G[14, 12, 0], atol=3e-3)
+    keep = np.ones(bad.shape, dtype=bool)
+    keep[4:7, 3:6] = keep[13:16, 11:14] = False
+    np.testing.assert_array_equal(fixed[keep], G[keep])

@@ -17,7 +17,7 @@ import numpy as np
 
 from ...conventions import COORDINATES
 from ..base import R_WORLD_FROM_OSIM
-from .fit import cubic_deviation, fit_grid, line_derivatives, repair_spikes
+from .fit import cubic_deviation, fit_grid, line_derivatives, neighbour_index, repair_spikes
 from .sampling import (
     DEFAULT_BLOCKS,
     GradTask,
@@ -32,7 +32,7 @@ from .sampling import (
 )
 
 #: version of the surrogate's cached data; a cache of another version is rebuilt
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 MapFn = Callable[[Callable, Iterable], Iterator]
 
@@ -62,6 +62,13 @@ class Settings:
     #: by finite differences of the exact backend (step ``fd_step`` rad)
     fd_length: float = 1e-4
     fd_step: float = 1e-3
+    #: spike and gross-outlier thresholds (m/rad) of the node gradients: OpenSim's wrapping
+    #: fails on patches too small for the length samples to show, and a finite difference
+    #: taken there is the failure's slope
+    spike_gradient: float = 5e-3
+    gross_gradient: float = 3e-2
+    #: the finite-difference nodes are grown by this many nodes along each axis
+    fd_dilate: int = 1
 
     @classmethod
     def coarse(cls) -> Settings:
@@ -80,6 +87,9 @@ class Settings:
             "gradient_blocks": list(self.gradient_blocks),
             "fd_length": self.fd_length,
             "fd_step": self.fd_step,
+            "fd_dilate": self.fd_dilate,
+            "spike_gradient": self.spike_gradient,
+            "gross_gradient": self.gross_gradient,
         }
 
 
@@ -100,23 +110,33 @@ def rough_nodes(nodes, raw: np.ndarray, repaired: np.ndarray, threshold: float) 
     return out
 
 
-def fd_wanted(nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, step: float):
+def fd_wanted(nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, dilate: int = 1):
     """(grid..., muscles) bool: samples whose gradient is taken by finite differences of the
-    exact backend: farther than ``threshold`` from the cubic through their neighbours along some
-    axis (next to a jump of OpenSim's length, or on a branch too narrow for the grid), with a
-    sound sample of their own (not repaired) and not within 3 steps of a path knot.  Also
-    returns the samples that were repaired (failed wraps)."""
+    exact backend, each with a sound sample of its own (not repaired): those farther than
+    ``threshold`` from the cubic through their neighbours along some axis (next to a jump of
+    OpenSim's length, or on a branch too narrow for the grid), their neighbours up to
+    ``dilate`` nodes along each axis (the ends of the runs :func:`line_derivatives` fits), and
+    those whose 1-D runs are too short for it.  Also returns the samples that were repaired
+    (failed wraps)."""
     failed = ~np.isfinite(raw) | (np.abs(np.nan_to_num(raw, nan=np.inf) - repaired) > 0)
     dmax, _ = cubic_deviation(nodes, np.where(failed, np.nan, raw))
-    want = (dmax > threshold) & ~failed
-    for a, x in enumerate(nodes):
-        near = np.zeros(len(x), dtype=bool)
-        for b in breaks[a]:
-            near |= np.abs(np.asarray(x) - b) < 3 * step
-        shape = [1] * raw.ndim
-        shape[a] = len(x)
-        want &= ~near.reshape(shape)
-    return want, failed
+    want = dmax > threshold
+    for _ in range(dilate):
+        want = _dilate(want, len(nodes))
+    want &= ~failed
+    short = ~np.isfinite(line_derivatives(nodes, repaired, breaks, want | failed)).all(axis=-1)
+    return (want | short) & ~failed, failed
+
+
+def _dilate(mask: np.ndarray, ndim: int) -> np.ndarray:
+    """``mask`` grown by one node along each of the first ``ndim`` axes (no wrap-around)."""
+    out = mask.copy()
+    for a in range(ndim):
+        m = np.moveaxis(mask, a, 0)
+        o = np.moveaxis(out, a, 0)
+        o[1:] |= m[:-1]
+        o[:-1] |= m[1:]
+    return out
 
 
 def node_gradients(nodes, lengths, breaks, exclude, fd, fallback) -> np.ndarray:
@@ -127,6 +147,38 @@ def node_gradients(nodes, lengths, breaks, exclude, fd, fallback) -> np.ndarray:
     g = line_derivatives(nodes, lengths, breaks, exclude)
     g = np.where(np.isfinite(fd), fd, g)
     return np.where(np.isfinite(g), g, fallback)
+
+
+def repair_gradients(nodes, g: np.ndarray, failed: np.ndarray, spike: float, gross: float):
+    """Node gradients ``g`` (grid..., muscles, d) with the unsound ones replaced from their
+    neighbours: those at ``failed`` samples, isolated outliers (farther than ``spike`` from the
+    line through the two nearest nodes on *each* side along every axis: a failure's slope, where
+    a moment arm that changes across a surface still continues the nodes on its own side) and
+    gross outliers of a robust global fit (:func:`~.fit.repair_spikes`, which also fills them).
+    Returns the repaired gradients, how many values were replaced, and (grid..., muscles) where
+    any of a node's were."""
+    shape = g.shape
+    flat = np.where(failed[..., None], np.nan, g).reshape(*shape[:-2], -1)
+    fits = np.zeros(flat.shape, dtype=bool)  # some side's line continues the node
+    sides = np.zeros(flat.shape[:-1], dtype=int)  # how many sides have two nodes
+    for a, x in enumerate(nodes):
+        x = np.asarray(x, dtype=float)
+        left, right = neighbour_index(x)
+        idx = np.arange(len(x))
+        along = [1] * flat.ndim
+        along[a] = -1
+        for n1 in (left, right):
+            n2 = n1[n1]
+            has = (n1 != idx) & (n2 != n1)
+            t = np.where(has, (x - x[n1]) / np.where(has, x[n1] - x[n2], 1.0), 0.0)
+            v1, v2 = np.take(flat, n1, axis=a), np.take(flat, n2, axis=a)
+            pred = v1 + (v1 - v2) * t.reshape(along)
+            fits |= (np.abs(flat - pred) <= spike) & has.reshape(along)
+            sides += has.reshape(along[:-1])
+    lone = ~fits & (sides >= 2)[..., None] & np.isfinite(flat)
+    fixed, n = repair_spikes(nodes, np.where(lone, np.nan, flat), np.inf, gross=gross)
+    bad = (fixed != flat).reshape(shape).any(axis=-1)
+    return fixed.reshape(shape), n, bad
 
 
 def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None = None, progress: bool = True):
@@ -185,7 +237,7 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
         repaired[f"block{k}"] = {"lengths": n_l, "cjrf": n_c}
         grad = None
         if k in settings.gradient_blocks and musc:
-            want, failed = fd_wanted(nodes, raw, lengths, breaks_of[k], settings.fd_length, settings.fd_step)
+            want, failed = fd_wanted(nodes, raw, lengths, breaks_of[k], settings.fd_length, settings.fd_dilate)
             grad = (want, failed)
         data[k] = (lengths, cols, poses, rough, grad)
     # finite-difference gradients of the exact backend where the grid cannot resolve the lengths
@@ -199,7 +251,13 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
             r = rows[c : c + settings.chunk]
             gtasks.append(
                 GradTask(
-                    osim=str(osim), q=q[r], coords=tuple(blk), muscles=tuple(musc), mask=want[r], step=settings.fd_step
+                    osim=str(osim),
+                    q=q[r],
+                    coords=tuple(blk),
+                    muscles=tuple(musc),
+                    mask=want[r],
+                    step=settings.fd_step,
+                    breaks=tuple(tuple(b) for b in breaks_of[k]),
                 )
             )
             gowner.append((k, r))
@@ -232,6 +290,9 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
             fallback = np.array([spl.evaluate(x)[1:, : len(musc)].T for x in mesh]).reshape(*shape, len(blk))
             fd = fd_of[k].reshape(*shape, len(blk))
             g = node_gradients(nodes, lengths, breaks_of[k], want | failed, fd, fallback)
+            g, n_g, bad_g = repair_gradients(nodes, g, failed, settings.spike_gradient, settings.gross_gradient)
+            repaired[f"block{k}"]["gradients"] = n_g
+            rough = rough | bad_g
             values = np.concatenate([values, g.reshape(*shape[:-1], -1)], axis=-1)
             spl = fit_grid(nodes, values, breaks_of[k])
         prefix = f"b{k}_"

@@ -252,7 +252,7 @@ def cubic_deviation(nodes: Sequence[np.ndarray], values: np.ndarray) -> tuple[np
     dmin = np.full(v.shape, np.inf)
     for a, x in enumerate(nodes):
         x = np.asarray(x, dtype=float)
-        left, right = _neighbours(x)
+        left, right = neighbour_index(x)
         idx = np.arange(len(x))
         l2, r2 = left[left], right[right]
         inner = np.flatnonzero((left != idx) & (l2 != left) & (right != idx) & (r2 != right))
@@ -307,7 +307,7 @@ def repair_spikes(
         acc = np.zeros(v.shape)
         cnt = np.zeros(v.shape)
         for a, x in enumerate(nodes):
-            left, right = _neighbours(np.asarray(x, dtype=float))
+            left, right = neighbour_index(np.asarray(x, dtype=float))
             vm = np.moveaxis(v, a, 0)
             for nb in (left, right):
                 nv = np.moveaxis(vm[nb], 0, a)
@@ -323,7 +323,7 @@ def repair_spikes(
     return v + base, int(bad.sum())
 
 
-def _neighbours(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_index(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index of the nearest node left and right of each node that is not its twin (closer than
     the duplicate distance); a node's own index where there is none."""
     n = len(x)

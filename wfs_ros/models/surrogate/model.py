@@ -189,8 +189,8 @@ class SurrogateArmModel(ArmModel):
 
     def near_opensim_jump(self, q: Sequence[float]) -> np.ndarray:
         """(m,) bool: muscles whose fit at ``q`` lies in a grid cell next to samples where
-        OpenSim's path length jumps or failed (wrapping), i.e. where the surrogate is smooth but
-        the exact backend is not."""
+        OpenSim's path length jumps or failed (wrapping) or whose gradient was replaced, i.e.
+        where the surrogate is smooth but the exact backend is not."""
         q = self.check_q(q)
         out = np.zeros(len(self.muscles), dtype=bool)
         for blk, nodes, rough, mus in self._rough:

@@ -127,6 +127,21 @@ class GradTask:
     mask: np.ndarray  # (n, len(muscles)) bool: which muscles' gradients are wanted at each node
     step: float = 1e-3
     threshold: float = 1e-3
+    #: per coordinate of the block, the path knots no stencil may straddle
+    breaks: tuple[tuple[float, ...], ...] = ()
+
+
+def stencil_side(x: float, h: float, lo: float, hi: float, breaks: Sequence[float] = ()) -> int | None:
+    """The stencil of :func:`stencil_derivative` at ``x``: 0 (points -h..2h) if it stays in
+    [lo, hi] and straddles none of ``breaks``, else +1 (0..3h) or -1 (0..-3h), whichever does
+    (the in-range, one-sided derivative at a range bound or next to a knot); None if neither."""
+
+    def clear(a: float, b: float) -> bool:
+        return lo <= a and b <= hi and not any(a < k < b for k in breaks)
+
+    if clear(x - h, x + 2 * h):
+        return 0
+    return 1 if clear(x, x + 3 * h) else -1 if clear(x - 3 * h, x) else None
 
 
 def stencil_derivative(l: np.ndarray, h: float, thr: float, side: int = 0) -> np.ndarray:
@@ -156,7 +171,7 @@ def stencil_derivative(l: np.ndarray, h: float, thr: float, side: int = 0) -> np
         (c - a) / (2 * h),
     )
     rest = np.where(k[..., None] == np.arange(3), np.nan, s)
-    agree = (np.nanmax(rest, axis=-1) - np.nanmin(rest, axis=-1)) <= 3 * thr
+    agree = (np.fmax.reduce(rest, axis=-1) - np.fmin.reduce(rest, axis=-1)) <= 3 * thr  # NaN-blind, silent
     return np.where(smooth, d, np.where(agree, alt, np.nan))
 
 
@@ -181,14 +196,10 @@ def run_grad_task(task: GradTask) -> np.ndarray:
         for c, j in enumerate(task.coords):
             e = np.zeros(N_COORDS)
             e[j] = h
-            if q[j] - h >= lo[j] and q[j] + 2 * h <= hi[j]:
-                side, ks = 0, (-1, 0, 1, 2)
-            elif q[j] + 3 * h <= hi[j]:
-                side, ks = 1, (0, 1, 2, 3)
-            elif q[j] - 3 * h >= lo[j]:
-                side, ks = -1, (0, -1, -2, -3)
-            else:
+            side = stencil_side(q[j], h, lo[j], hi[j], task.breaks[c] if task.breaks else ())
+            if side is None:
                 continue
+            ks = (-1, 0, 1, 2) if side == 0 else tuple(side * k for k in range(4))
             ls = np.column_stack([l0 if k == 0 else lengths(q + k * e) for k in ks])
             out[r, want, c] = stencil_derivative(ls, h, task.threshold, side)
     return out
