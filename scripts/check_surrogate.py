@@ -305,7 +305,7 @@ def render(out: dict, a) -> str:
     sm = [
         "",
         "The same away from OpenSim's jumps: entries whose grid cell does not touch a sample where the exact "
-        "length jumps (more than 1 mm off the cubic through its neighbours) or was repaired "
+        "length jumps (more than 1 mm off the cubic through its neighbours) or was repaired, or whose gradient was replaced "
         "(`SurrogateArmModel.near_opensim_jump`); there the surrogate is smooth and the exact backend is not, "
         "and the spline smears the jump over about a grid cell.",
         "",
