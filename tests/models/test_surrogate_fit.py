@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.models.surrogate.build import fd_wanted, node_gradients, repair_gradients
+from wfs_ros.models.surrogate.build import fd_wanted, node_gradients, repair_gradients, rough_nodes
 from wfs_ros.models.surrogate.fit import GridSpline, fit_grid, line_derivatives, repair_spikes
 from wfs_ros.models.surrogate.sampling import BREAK_EPS, axis_nodes, stencil_derivative, stencil_side
 
@@ -164,3 +164,21 @@ def test_unsound_node_gradients_are_replaced_a_change_across_a_surface_is_kept()
     keep = np.ones(bad.shape, dtype=bool)
     keep[4:7, 3:6] = keep[13:16, 11:14] = False
     np.testing.assert_array_equal(fixed[keep], G[keep])
+
+
+def test_rough_nodes_mark_the_neighbours_of_a_jump_and_do_not_wrap_around():
+    """A jump of the raw lengths or a failed sample marks its node and the nodes beside it;
+    a failed sample at one end of an axis does not mark the other end."""
+    x = np.linspace(0.0, 1.0, 12)
+    y = np.linspace(0.0, 1.0, 9)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    smooth = (0.2 + 0.01 * X + 0.005 * Y**2)[..., None]
+    raw = smooth + 5e-3 * (X > 0.14)[..., None]  # a 5 mm step between the second and third node of x
+    rough = rough_nodes([x, y], raw, raw.copy(), 1e-3)[..., 0]
+    assert rough[1:4].all() and not rough[5:].any()
+    raw = smooth.copy()
+    raw[0, 4, 0] = raw[6, 8, 0] = np.nan  # failed samples at the start of x and the end of y
+    rough = rough_nodes([x, y], raw, smooth, 1e-3)[..., 0]
+    assert rough[0, 4] and rough[1, 4] and rough[0, 3] and rough[0, 5] and not rough[-1, 4]
+    assert rough[6, 8] and rough[6, 7] and rough[5, 8] and not rough[6, 0]
+    assert rough.sum() == 8

@@ -32,7 +32,7 @@ from .sampling import (
 )
 
 #: version of the surrogate's cached data; a cache of another version is rebuilt
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 MapFn = Callable[[Callable, Iterable], Iterator]
 
@@ -104,10 +104,7 @@ def rough_nodes(nodes, raw: np.ndarray, repaired: np.ndarray, threshold: float) 
     (the reach of the spline's local support into the neighbouring cells)."""
     dmax, _ = cubic_deviation(nodes, raw)
     rough = ~np.isfinite(raw) | (np.abs(raw - repaired) > 0) | (dmax > threshold)
-    out = rough.copy()
-    for a in range(len(nodes)):
-        out |= np.roll(rough, 1, axis=a) | np.roll(rough, -1, axis=a)
-    return out
+    return _dilate(rough, len(nodes))
 
 
 def fd_wanted(nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, dilate: int = 1):
