@@ -120,7 +120,6 @@ def fd_wanted(nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: f
     want = dmax > threshold
     for _ in range(dilate):
         want = _dilate(want, len(nodes))
-    want &= ~failed
     short = ~np.isfinite(line_derivatives(nodes, repaired, breaks, want | failed)).all(axis=-1)
     return (want | short) & ~failed, failed
 

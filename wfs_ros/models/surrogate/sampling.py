@@ -171,7 +171,7 @@ def stencil_derivative(l: np.ndarray, h: float, thr: float, side: int = 0) -> np
         (c - a) / (2 * h),
     )
     rest = np.where(k[..., None] == np.arange(3), np.nan, s)
-    agree = (np.fmax.reduce(rest, axis=-1) - np.fmin.reduce(rest, axis=-1)) <= 3 * thr  # NaN-blind, silent
+    agree = (np.fmax.reduce(rest, axis=-1) - np.fmin.reduce(rest, axis=-1)) <= 3 * thr  # skips NaN, no all-NaN warning
     return np.where(smooth, d, np.where(agree, alt, np.nan))
 
 
