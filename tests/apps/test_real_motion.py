@@ -1,4 +1,4 @@
-"""The bundled real-motion recording (CMU motion capture, scripts/make_real_motion.py)."""
+"""The bundled real-motion recording (CMU motion capture, scripts/tools/make_real_motion.py)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Surrogate of MoBL-ARMS against the exact OpenSim backend, and its cache.
 
 A coarse surrogate (``Settings.coarse()``: 20 deg shoulder grid) is built once per session into a
-temporary cache directory; the full-resolution figures come from scripts/check_surrogate.py.
+temporary cache directory; the full-resolution figures come from scripts/tools/check_surrogate.py.
 Skipped cleanly when the .osim file is absent or opensim is missing.
 """
 

@@ -1,5 +1,5 @@
-"""Shortened soak (what CI runs): scripts/soak.py for ~60 s of looped 100 Hz playback through the
-node process.  The full 10-minute soak is ``.venv/bin/python scripts/soak.py``.
+"""Shortened soak (what CI runs): scripts/benchmarks/soak.py for ~60 s of looped 100 Hz playback through the
+node process.  The full 10-minute soak is ``.venv/bin/python scripts/benchmarks/soak.py``.
 
 Asserts the script's own verdict (exit code 0) and, from its JSON summary, the figures it is
 based on: the node ran and exited cleanly, its RSS grew by less than 10 MB after the warm-up,
@@ -40,7 +40,7 @@ def test_soak_short(tmp_path):
     p = subprocess.run(
         [
             sys.executable,
-            str(REPO / "scripts" / "soak.py"),
+            str(REPO / "scripts" / "benchmarks" / "soak.py"),
             "--minutes",
             str(MINUTES),
             "--warmup-s",

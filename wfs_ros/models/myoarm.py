@@ -189,7 +189,7 @@ def _parse_hand_point(hand_point) -> tuple[str, np.ndarray]:
 
 
 class MyoArmModel(ArmModel):
-    """MyoArm via MuJoCo.  ``state(q)`` costs ~0.1-0.2 ms (see scripts/bench_matrices.py)."""
+    """MyoArm via MuJoCo.  ``state(q)`` costs ~0.1-0.2 ms (see scripts/benchmarks/bench_matrices.py)."""
 
     name = "myoarm"
 

@@ -16,7 +16,7 @@ Only computed cycles are logged (the node's worker submits each one after its an
 published).  The cycles are buffered and sent as columns (``send_columns``, one call per
 entity) every ``batch`` cycles or ``max_delay_s`` seconds, whichever comes first, and at
 :meth:`RerunSink.close`: the Python work per cycle, which holds the GIL the node's worker needs,
-is a fraction of one ``log`` call per entity and cycle (``scripts/bench_rerun.py`` measures it).
+is a fraction of one ``log`` call per entity and cycle (``scripts/benchmarks/bench_rerun.py`` measures it).
 A cycle without a polytope clears the polytope / arrow entities so the viewer never shows a stale set as current, and logs no capacities or GH values (its status says why).
 
 Every mode sends the layout of :func:`~.rerun_layout.blueprint` with the recording; the layout

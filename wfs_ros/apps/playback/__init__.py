@@ -7,7 +7,7 @@
 * :mod:`wfs_ros.apps.playback.player` - ``wfs_play``: publishes a bag with its recorded timing.
 
 The bundled recording :func:`bundled_recording` (``wfs_ros/data/recordings/paper_postures``)
-was made by ``scripts/make_recording.py`` through a real publisher -> ``wfs_record`` run.
+was made by ``scripts/tools/make_recording.py`` through a real publisher -> ``wfs_record`` run.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ BUNDLED_RECORDING = Path(__file__).resolve().parents[2] / "data" / "recordings" 
 def bundled_recording() -> Path:
     """Path of the bundled bag directory (raises :class:`BagError` if it is missing)."""
     if not (BUNDLED_RECORDING / "metadata.yaml").is_file():
-        raise BagError(f"bundled recording missing at {BUNDLED_RECORDING}; run scripts/make_recording.py")
+        raise BagError(f"bundled recording missing at {BUNDLED_RECORDING}; run scripts/tools/make_recording.py")
     return BUNDLED_RECORDING
 
 

@@ -3,7 +3,7 @@
 ``load_surrogate(PATH.osim)`` returns a :class:`SurrogateArmModel` from the cache
 (:mod:`.cache`), building it first if there is none: :mod:`.sampling` evaluates the exact
 OpenSim backend on grids, :mod:`.fit` interpolates, :mod:`.model` evaluates.  The exact backend
-stays the reference; ``scripts/check_surrogate.py`` measures the difference (docs/surrogate.md).
+stays the reference; ``scripts/tools/check_surrogate.py`` measures the difference (docs/surrogate.md).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ OSQP; the counts of each are printed).  The hand force follows the recording smo
 side in one run: well inside (``frac`` 0.3), near the boundary (0.95) and outside (2.0, decided by
 the outer bound without a QP).  Also the HiGHS QP fallback alone on the same problems.
 
-    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_force.py [--cycles 600] [--json out/bench_force.json]
+    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/benchmarks/bench_force.py [--cycles 600] [--json out/bench_force.json]
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ the warm-started engine, each without and with the per-cycle time budget (``--bu
 measures side by side in the same run: the cold ICHM, pycapacity's ICHM on identical matrices,
 and the OSQP backend.
 
-    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_realtime.py [--model myoarm|PATH.osim|both] [--json out/bench.json]
+    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/benchmarks/bench_realtime.py [--model myoarm|PATH.osim|both] [--json out/bench.json]
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from wfs_ros.apps.playback.bag import read_joint_states
 from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.ichm import PHASES
-from wfs_ros.models import load_model
+from wfs_ros.models import default_osim_path, load_model
 
 TARGETS = {
     "warm_p50_ms": 1.0,  # bundled recording
@@ -163,9 +163,7 @@ def main(argv=None):
         Q = Q[: args.cycles]
     specs = ["myoarm"]
     if args.model == "both":
-        osim = os.environ.get(
-            "WFS_OSIM", str(Path(__file__).resolve().parents[2] / "shared/models/MOBL_ARMS_fixed_41.osim")
-        )
+        osim = str(default_osim_path())
         specs = ["myoarm"] + ([osim] if Path(osim).is_file() else [])
         if len(specs) == 1:
             print(f"(OpenSim model not found at {osim}: benchmarking myoarm only)")

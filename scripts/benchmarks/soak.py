@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Soak test of ``wfs_node``: recorded playback at 100 Hz, looped, through the node process.
 
-    .venv/bin/python scripts/soak.py                 # 10 minutes
-    .venv/bin/python scripts/soak.py --minutes 1     # what tests/ros/test_soak.py runs (shorter)
+    .venv/bin/python scripts/benchmarks/soak.py                 # 10 minutes
+    .venv/bin/python scripts/benchmarks/soak.py --minutes 1     # what tests/ros/test_soak.py runs (shorter)
 
 Three parties, as in the demo: the node process (``python -m wfs_ros.ros.node`` with
 config/wfs.yaml), the player process (``wfs_ros.apps.playback.player BAG --loop --restamp``: the
@@ -48,7 +48,7 @@ from wfs_ros.apps.playback import BUNDLED_RECORDING
 from wfs_ros.conventions import Status
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -24,7 +24,7 @@ end of a run (the tail: a worker done while another computes its last chunk).  P
 writes JSON.  The machine is shared: run it under
 ``flock -x /tmp/wfs_bench.lock`` and compare the ratios of one run.
 
-    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_atlas.py [--postures 1024] [--json out/bench_atlas.json]
+    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/benchmarks/bench_atlas.py [--postures 1024] [--json out/bench_atlas.json]
 
 ``--grid-sweep 0.5,1,2`` measures only the grid (serial, serpentine against shuffled) at each step.
 """

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Per-cycle cost of the node's output frame: a pose lookup and the conversion of a cycle into it.
 
-Usage: python scripts/bench_output_frame.py [-n 5000]
+Usage: python scripts/benchmarks/bench_output_frame.py [-n 5000]
 On the MyoArm polytopes of the bundled recording's paper postures (disloc+comp, tol 1 N, cold), times
 ``wfs_ros.ros.frames.express`` (a thorax pose turned 90 deg about z), ``OutputFrame.to_model`` of the
 three configured directions, a :class:`~wfs_ros.ros.frames.PoseBuffer` lookup among 1000 poses, and

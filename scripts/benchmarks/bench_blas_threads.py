@@ -6,7 +6,7 @@
   starts (what importing wfs_ros used to do as a side effect);
 * ``default`` - the BLAS libraries' own thread count (one per core).
 
-    .venv/bin/python scripts/bench_blas_threads.py [--cycles 300] [--rounds 3] [--json out/blas.json]
+    .venv/bin/python scripts/benchmarks/bench_blas_threads.py [--cycles 300] [--rounds 3] [--json out/blas.json]
 
 Each round runs one fresh process per setting, in turn (so machine load hits all three alike):
 the bundled recording's postures through a warm CapacityEngine (MyoArm, the node's defaults),

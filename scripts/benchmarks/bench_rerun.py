@@ -10,7 +10,7 @@ the cycles like the recording's 100 Hz input (the worker waits for the next inpu
 cycles, as in the node); ``--period-ms 0`` runs them back to back, the worst case for the GIL
 the two threads share.
 
-    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/bench_rerun.py [--json out/bench_rerun.json]
+    flock -x /tmp/wfs_bench.lock .venv/bin/python scripts/benchmarks/bench_rerun.py [--json out/bench_rerun.json]
 """
 
 from __future__ import annotations

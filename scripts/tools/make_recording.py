@@ -12,7 +12,7 @@
    statistics; only then replaces the bundled bag.
 
 Discovery is localhost-only on its own domain id (``--domain-id``, default 57).
-Run:  .venv/bin/python scripts/make_recording.py
+Run:  .venv/bin/python scripts/tools/make_recording.py
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Time ArmModel.state(q) over random postures for each force model (and backend).
 
-Usage: python scripts/bench_matrices.py [-n 3000] [--seed 0] [--no-opensim] [--n-exact 200] [--json PATH]
+Usage: python scripts/benchmarks/bench_matrices.py [-n 3000] [--seed 0] [--no-opensim] [--n-exact 200] [--json PATH]
 Prints p50 / p99 / max in milliseconds.  The OpenSim backend is timed only if it is importable
 and the .osim model is found (wfs_ros.models.default_osim_path: env WFS_OSIM, else
 <repo>/../shared/models/MOBL_ARMS_fixed_41.osim); then its fitted surrogate (forces 'constant',

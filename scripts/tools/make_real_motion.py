@@ -37,7 +37,7 @@ Pipeline (right arm):
 6. trials back to back, joined by 0.5 s minimum-jerk transitions, velocities by central
    differences, written with :class:`wfs_ros.apps.playback.bag.BagWriter`.
 
-Run:  .venv/bin/python scripts/make_real_motion.py --iclone DIR --atk DIR --gz DIR
+Run:  .venv/bin/python scripts/tools/make_real_motion.py --iclone DIR --atk DIR --gz DIR
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 """Compare the MyoArm (MuJoCo) and MoBL-ARMS (OpenSim) backends; writes docs/model_comparison.md.
 
 Usage (from the repository root):
-    .venv/bin/python scripts/compare_models.py [--osim PATH] [--out docs/model_comparison.md]
+    .venv/bin/python scripts/tools/compare_models.py [--osim PATH] [--out docs/model_comparison.md]
 
 The .osim defaults to env WFS_OSIM, else ../shared/models/MOBL_ARMS_fixed_41.osim.
 Everything in the output file is computed by this script; do not edit it by hand.
@@ -20,9 +20,9 @@ import numpy as np
 from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG
 from wfs_ros.models import default_osim_path, load_model
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
-COMMAND = ".venv/bin/python scripts/compare_models.py"
+COMMAND = ".venv/bin/python scripts/tools/compare_models.py"
 
 
 #: MoBL-ARMS names finger muscles by finger (Little, Ring, Middle, Index), MyoArm by digit number
