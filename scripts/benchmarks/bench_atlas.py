@@ -32,7 +32,6 @@ writes JSON.  The machine is shared: run it under
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -47,6 +46,8 @@ from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.atlas import build_spec, payloads
 from wfs_ros.atlas.pool import RayPool, SerialPool, init_ray
 from wfs_ros.atlas.store import PartStore
+
+from common import load_average, load_line, machine_info, write_json
 
 TARGETS = {"ray1_overhead_max": 0.10, "ray2_speedup_min": 1.8, "warm_vs_shuffled_min": 3.0}
 DIRECTIONS = "sphere:26"
@@ -182,7 +183,7 @@ def part_cost(cols_list: list, rows: int, scratch: Path, repeat: int = 10) -> di
 def grid_sweep(steps: list[float], chunk: int, repeat: int, json_path: str) -> int:
     """Serpentine against shuffled on the bench grid at each step (serial): worker CPU and LPs."""
     scratch = Path(tempfile.mkdtemp(prefix="wfs_bench_atlas_"))
-    load0 = os.getloadavg()
+    load0 = load_average()
     t_all = time.time()
     specs = {st: grid_spec(st, chunk) for st in steps}
     first = specs[steps[0]]
@@ -193,7 +194,8 @@ def grid_sweep(steps: list[float], chunk: int, repeat: int, json_path: str) -> i
             res[f"{st:g}"]["serpentine"].append(measure(serial, spec, scratch))
             res[f"{st:g}"]["shuffled"].append(measure(serial, shuffled(spec), scratch))
     shutil.rmtree(scratch, ignore_errors=True)
-    print(f"load average {load0[0]:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (shared machine)")
+    machine = machine_info(load0)
+    print(load_line(machine))
     print(f"{'step deg':>9}{'serpentine ms':>15}{'shuffled ms':>13}{'ratio CPU':>11}{'LPs':>8}{'LPs shuffled':>14}")
     summary = {}
     for st, r in res.items():
@@ -204,18 +206,15 @@ def grid_sweep(steps: list[float], chunk: int, repeat: int, json_path: str) -> i
             f"{st:>9}{cpu['serpentine']:>15.2f}{cpu['shuffled']:>13.2f}{summary[st]['ratio_cpu']:>11.2f}"
             f"{lp['serpentine']:>8.1f}{lp['shuffled']:>14.1f}"
         )
-    out = Path(json_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
     report = {
         "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_all)),
-        "machine": {"cpus": os.cpu_count(), "loadavg_start": load0, "loadavg_end": os.getloadavg()},
+        "machine": machine,
         "settings": {"chunk_size": chunk, "repeat": repeat, "directions": DIRECTIONS, "grid": "30 x 16 steps"},
         "results": res,
         "summary": summary,
         "total_s": time.time() - t_all,
     }
-    out.write_text(json.dumps(report, indent=2, default=float) + "\n")
-    print(f"-> {out}")
+    write_json(json_path, report, indent=2)
     return 0
 
 
@@ -235,7 +234,7 @@ def main() -> int:
 
     scratch = Path(tempfile.mkdtemp(prefix="wfs_bench_atlas_"))
     ray_tmp = tempfile.mkdtemp(prefix="wfs_ray_b_", dir="/tmp")
-    load0 = os.getloadavg()
+    load0 = load_average()
     t_all = time.time()
     rec = recording_spec(args.postures, args.chunk_size)
     grid = grid_spec(args.grid_step_deg, args.chunk_size)
@@ -304,7 +303,7 @@ def main() -> int:
     }
     report = {
         "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_all)),
-        "machine": {"cpus": os.cpu_count(), "loadavg_start": load0, "loadavg_end": os.getloadavg()},
+        "machine": machine_info(load0),
         "settings": {
             "model": "myoarm",
             "constraints": rec.options["constraints"],
@@ -336,11 +335,9 @@ def main() -> int:
         "met": met,
         "total_s": time.time() - t_all,
     }
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2, default=float) + "\n")
+    out = write_json(args.json, report, indent=2)
 
-    print(f"load average {load0[0]:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (shared machine)")
+    print(load_line(report["machine"]))
     print(
         f"{'run':<24}{'postures':>9}{'postures/s':>12}{'worker ms/posture':>19}{'CPU ms/posture':>16}"
         f"{'write ms/chunk':>16}{'LPs/posture':>13}"

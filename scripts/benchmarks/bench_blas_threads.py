@@ -21,11 +21,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 
 from wfs_ros import BLAS_THREAD_VARIABLES
+
+from common import machine_info, pct, write_json
 
 SETTINGS = ("limit", "env", "default")
 
@@ -86,8 +87,8 @@ def main(argv=None) -> int:
         arr = 1e3 * np.asarray(times[mode])
         out[mode] = {
             "blas_threads": threads[mode],
-            "p50_ms": float(np.percentile(arr, 50)),
-            "p99_ms": float(np.percentile(arr, 99)),
+            "p50_ms": pct(arr, 50),
+            "p99_ms": pct(arr, 99),
         }
     for mode in SETTINGS:
         o = out[mode]
@@ -98,8 +99,8 @@ def main(argv=None) -> int:
             f"(x{o['p50_vs_env']:.3f} / x{o['p99_vs_env']:.3f} of env)"
         )
     if a.json:
-        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps(out, indent=2))
+        out["machine"] = machine_info()
+        write_json(a.json, out, indent=2)
     return 0
 
 

@@ -18,15 +18,14 @@ the outer bound without a QP).  Also the HiGHS QP fallback alone on the same pro
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
 from wfs_ros import limit_blas_threads
 from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.conventions import CONSTRAINT_MODES, CONSTRAINTS, TOL
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.force_analysis import ForceAnalyzer
 from wfs_ros.core.problem import WFSOptions
@@ -34,12 +33,10 @@ from wfs_ros.lp.qp import HighsLeastNorm
 from wfs_ros.models import load_model
 from wfs_ros.ros.wrench import WrenchBuffer
 
+from common import machine_info, pct, write_json
+
 FRACS = {"inside": 0.3, "boundary": 0.95, "outside": 2.0}
 S = 1_000_000_000
-
-
-def pct(a, p):
-    return float(np.percentile(a, p)) if len(a) else float("nan")
 
 
 def direction(k: int) -> np.ndarray:
@@ -52,8 +49,8 @@ def direction(k: int) -> np.ndarray:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=600, help="cycles (recording postures at 100 Hz)")
-    ap.add_argument("--constraints", default="disloc+comp")
-    ap.add_argument("--tol", type=float, default=1.0)
+    ap.add_argument("--constraints", default=CONSTRAINTS, choices=CONSTRAINT_MODES)
+    ap.add_argument("--tol", type=float, default=TOL, help="N, ICHM tolerance")
     ap.add_argument("--json", default="out/bench_force.json")
     args = ap.parse_args()
     limit_blas_threads()
@@ -120,6 +117,7 @@ def main() -> int:
     out = {
         "cycles": len(Q),
         "constraints": args.constraints,
+        "tol_N": args.tol,
         "muscles": int(len(model.muscles)),
         "compute_ms": {"p50": ms * pct(t_compute, 50), "p99": ms * pct(t_compute, 99)},
         "match_ms": {"p50": ms * pct(t_match, 50), "p99": ms * pct(t_match, 99)},
@@ -138,6 +136,7 @@ def main() -> int:
         "highs_qp_ms": {"p50": ms * pct(t_highs, 50), "p99": ms * pct(t_highs, 99)},
         "force_residual_max_n": float(max(residual)) if residual else float("nan"),
         "target_ms": 0.5,
+        "machine": machine_info(),
     }
     print(f"{out['cycles']} cycles, MyoArm ({out['muscles']} muscles), constraints {args.constraints}")
     print(f"  node cycle compute         p50 {out['compute_ms']['p50']:.3f} ms  p99 {out['compute_ms']['p99']:.3f} ms")
@@ -151,9 +150,7 @@ def main() -> int:
         f"  HiGHS QP (fallback) alone  p50 {out['highs_qp_ms']['p50']:.3f} ms  p99 {out['highs_qp_ms']['p99']:.3f} ms"
     )
     print(f"  largest |F(t) - F| of the ok analyses: {out['force_residual_max_n']:.2e} N")
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=2))
-    print(f"wrote {args.json}")
+    write_json(args.json, out)
     return 0
 
 

@@ -13,7 +13,6 @@ thread, as in the node.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 import warnings
 
@@ -22,6 +21,8 @@ import numpy as np
 from wfs_ros import limit_blas_threads
 from wfs_ros.conventions import FORCE_MODELS
 from wfs_ros.models import ModelError, default_osim_path, load_model
+
+from common import machine_info, pct, write_json
 
 
 def bench(model, n, rng, warmup=50):
@@ -46,11 +47,8 @@ def bench(model, n, rng, warmup=50):
 
 
 def report(label, t):
-    print(
-        f"{label:<36s} n={t.size:5d}  p50={np.percentile(t, 50):7.3f} ms  "
-        f"p99={np.percentile(t, 99):7.3f} ms  max={t.max():7.3f} ms"
-    )
-    return {"n": int(t.size), "p50_ms": float(np.percentile(t, 50)), "p99_ms": float(np.percentile(t, 99))}
+    print(f"{label:<36s} n={t.size:5d}  p50={pct(t, 50):7.3f} ms  p99={pct(t, 99):7.3f} ms  max={t.max():7.3f} ms")
+    return {"n": int(t.size), "p50_ms": pct(t, 50), "p99_ms": pct(t, 99)}
 
 
 def side_by_side(exact, surrogate, n, rng):
@@ -120,8 +118,8 @@ def main(argv=None):
         print(f"  ratio exact/surrogate p50: {e['p50_ms'] / s_['p50_ms']:.0f}x")
         out["side_by_side"] = {"exact": e, "surrogate": s_, "ratio_p50": e["p50_ms"] / s_["p50_ms"]}
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
+        out["machine"] = machine_info()
+        write_json(a.json, out)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from wfs_ros.core.problem import WFSOptions
 from wfs_ros.models import load_model
 from wfs_ros.ros.frames import OutputFrame, PoseBuffer, express
 
+from common import machine_info
+
 
 def _us(f, n: int) -> float:
     runs = []
@@ -50,7 +52,7 @@ def main() -> int:
     buf = PoseBuffer("base_link")
     for k in range(1000):
         buf.add(1_000_000_000 + k * 1_000_000, pose[:3], pose[3:], "base_link")
-    eng = CapacityEngine(load_model("myoarm"), WFSOptions(tol=1.0), directions=D, warm=False)
+    eng = CapacityEngine(load_model("myoarm"), WFSOptions(), directions=D, warm=False)
     out: dict = {"n": args.n, "postures": {}}
     for name, deg in PAPER_POSTURES_DEG.items():
         cyc = eng.compute(np.radians(deg))
@@ -68,6 +70,7 @@ def main() -> int:
     out["to_model_us"] = _us(lambda: base.to_model(D), args.n)
     out["lookup_us"] = _us(lambda: buf.lookup(1_500_000_000, 0.1), args.n)
     print(f"to_model (3 directions) {out['to_model_us']:.2f} us; pose lookup among 1000 {out['lookup_us']:.2f} us")
+    out["machine"] = machine_info()
     print(json.dumps(out))
     return 0
 

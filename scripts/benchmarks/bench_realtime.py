@@ -18,7 +18,6 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse
-import json
 import resource
 import sys
 import time
@@ -29,10 +28,13 @@ import numpy as np
 
 from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.conventions import CONSTRAINT_MODES, CONSTRAINTS, TOL
 from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.ichm import PHASES
 from wfs_ros.models import default_osim_path, load_model
+
+from common import load_line, machine_info, pct, write_json
 
 TARGETS = {
     "warm_p50_ms": 1.0,  # bundled recording
@@ -43,10 +45,6 @@ TARGETS = {
     "matrices_ms": 1.0,
     "speedup_vs_pycapacity": 300.0,
 }
-
-
-def pct(a, p):
-    return float(np.percentile(a, p)) if len(a) else float("nan")
 
 
 def replay(model, Q, opts):
@@ -144,8 +142,8 @@ def main(argv=None):
         "--model", default="myoarm", help="myoarm, PATH.osim, surrogate:PATH.osim (its fitted surrogate) or both"
     )
     ap.add_argument("--cycles", type=int, default=0, help="limit the number of samples (0 = all)")
-    ap.add_argument("--constraints", default="disloc+comp")
-    ap.add_argument("--tol", type=float, default=1.0)
+    ap.add_argument("--constraints", default=CONSTRAINTS, choices=CONSTRAINT_MODES)
+    ap.add_argument("--tol", type=float, default=TOL, help="N, ICHM tolerance")
     ap.add_argument("--cold-samples", type=int, default=10)
     ap.add_argument("--pycapacity-samples", type=int, default=5, help="0 skips pycapacity")
     ap.add_argument("--osqp-samples", type=int, default=2, help="0 skips the OSQP backend")
@@ -181,7 +179,7 @@ def main(argv=None):
         "tol_N": args.tol,
         "time_budget_s": args.budget,
         "targets": TARGETS,
-        "machine": {"cpus": os.cpu_count(), "shared": True, "loadavg_1min_at_start": os.getloadavg()[0]},
+        "machine": machine_info(),
         "models": {},
     }
     for spec in specs:
@@ -288,10 +286,9 @@ def main(argv=None):
             )
             print(f"  target >= 300x pycapacity: {sp:.0f}x ({verdict})")
     print(f"peak RSS {report['peak_rss_MB']:.0f} MB")
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
-    print(f"wrote {out}")
+    report["machine"] = machine_info(report["machine"]["loadavg"])
+    print(load_line(report["machine"]))
+    write_json(args.json, report)
     return 0
 
 

@@ -16,7 +16,6 @@ the two threads share.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -26,14 +25,13 @@ import numpy as np
 from wfs_ros import limit_blas_threads
 from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.conventions import TOL
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.problem import WFSOptions
 from wfs_ros.models import load_model
 from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink, RerunWorker
 
-
-def pct(a, p):
-    return float(np.percentile(a, p)) if len(a) else float("nan")
+from common import machine_info, pct, write_json
 
 
 def run_block(eng, Q, worker, period_s):
@@ -61,7 +59,7 @@ def main() -> int:
     ap.add_argument("--blocks", type=int, default=3, help="blocks per mode (alternating off/on)")
     ap.add_argument("--cycles", type=int, default=500, help="cycles per block")
     ap.add_argument("--period-ms", type=float, default=10.0, help="pace cycles (0 = back to back)")
-    ap.add_argument("--tol", type=float, default=1.0)
+    ap.add_argument("--tol", type=float, default=TOL, help="N, ICHM tolerance")
     ap.add_argument("--json", default="out/bench_rerun.json")
     args = ap.parse_args()
     limit_blas_threads()
@@ -99,6 +97,7 @@ def main() -> int:
     c_off, c_on = np.array(res["off"]["compute"]), np.array(res["on"]["compute"])
     sub_on = np.array(res["on"]["submit"])
     report = {
+        "machine": machine_info(),
         "cycles_per_mode": int(len(c_on)),
         "period_ms": args.period_ms,
         "compute_off_p50_ms": 1e3 * pct(c_off, 50),
@@ -131,10 +130,7 @@ def main() -> int:
         f"rerun thread: log_cycle p50/p99 {report['log_p50_ms']:.2f} / {report['log_p99_ms']:.2f} ms; "
         f"logged {logged}, skipped {skipped}; {report['rrd_kb_per_cycle']:.1f} kB per cycle in the .rrd"
     )
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
-    print(f"wrote {out}")
+    write_json(args.json, report)
     return 0
 
 

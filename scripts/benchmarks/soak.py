@@ -48,6 +48,8 @@ from wfs_ros.apps.playback import BUNDLED_RECORDING
 from wfs_ros.conventions import Status
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
+from common import machine_info, pct, write_json
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -134,10 +136,6 @@ class _Collector(SpinningNode):
                 with self.lock:
                     self.diag = {kv.key: kv.value for kv in st.values}
                     self.n_diag += 1
-
-
-def _pct(a, p) -> float:
-    return float(np.percentile(a, p)) if len(a) else float("nan")
 
 
 def _wait(cond, timeout: float, what: str, proc=None) -> None:
@@ -338,12 +336,12 @@ def run(args) -> dict:
         "rss_end_mb": float(np.median(mb[-10:])) if len(mb) >= 10 else None,
         "rss_max_mb": float(mb.max()) if len(mb) else None,
         "rss_growth_mb": growth,
-        "latency_p50_ms": 1e3 * _pct(lat, 50),
-        "latency_p99_ms": 1e3 * _pct(lat, 99),
-        "compute_p50_ms": 1e3 * _pct(comp, 50),
-        "compute_p99_ms": 1e3 * _pct(comp, 99),
-        "latency_minus_compute_p50_ms": 1e3 * _pct(e2e_over, 50),
-        "latency_minus_compute_p99_ms": 1e3 * _pct(e2e_over, 99),
+        "latency_p50_ms": 1e3 * pct(lat, 50),
+        "latency_p99_ms": 1e3 * pct(lat, 99),
+        "compute_p50_ms": 1e3 * pct(comp, 50),
+        "compute_p99_ms": 1e3 * pct(comp, 99),
+        "latency_minus_compute_p50_ms": 1e3 * pct(e2e_over, 50),
+        "latency_minus_compute_p99_ms": 1e3 * pct(e2e_over, 99),
         "node_overhead_p50_ms": dms("overhead_p50_ms"),
         "node_overhead_p99_ms": dms("overhead_p99_ms"),
         "node_stages_p50_ms": {
@@ -353,6 +351,7 @@ def run(args) -> dict:
         },
         "failures": failures,
         "node_log": str(log_path),
+        "machine": machine_info(),
     }
     return summary
 
@@ -386,8 +385,7 @@ def main(argv=None) -> int:
     ]
     print("\n".join(lines), flush=True)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(s, indent=2, default=str))
+        write_json(args.json, s, indent=2)
     if s["failures"]:
         for f in s["failures"]:
             print(f"soak: FAILED: {f}", file=sys.stderr, flush=True)
