@@ -67,6 +67,10 @@ Frames.  OpenSim ground (thorax: x anterior, y up, z right) is mapped with
 location in ground of the parent frame of the joint whose child is the clavicle (the root
 joint of the shoulder girdle, ``sternoclavicular``).
 
+Sampling.  :meth:`OpenSimArmModel.realize` sets a posture and the ``realized_*`` methods read
+path lengths, C_JRF columns, body poses and skeleton points at it, so a caller (the surrogate's
+sampling) evaluates several quantities at one realized posture.
+
 Not thread-safe: one instance owns one OpenSim state.
 """
 
@@ -229,11 +233,8 @@ class OpenSimArmModel(ArmModel):
     def _v3(self, v):
         return np.array([v.get(0), v.get(1), v.get(2)])
 
-    def _sc_origin(self):
-        return self._v3(self._sc_joint.getParentFrame().getPositionInGround(self._state))
-
     def _world(self, p_ground):
-        return R_WORLD_FROM_OSIM @ (np.asarray(p_ground) - self._sc_origin())
+        return R_WORLD_FROM_OSIM @ (np.asarray(p_ground) - self.realized_world_origin())
 
     # ------------------------------------------------------------------ state
     #: second difference of the interval slopes (m/rad) above which a finite-difference
@@ -309,24 +310,10 @@ class OpenSimArmModel(ArmModel):
         J = R_WORLD_FROM_OSIM @ J
         # the central posture last: the state stays realized at q
         self._apply_full(self.full_q(q))
-        s = self._state
-        origin = self._sc_origin()
-
-        def world(p):
-            return R_WORLD_FROM_OSIM @ (np.asarray(p) - origin)
-
-        hand = world(self._v3(self._bodies[self.hand_body].findStationLocationInGround(s, self._hand_station)))
-        gh = world(self._v3(self._gh_joint.getParentFrame().getPositionInGround(s)))
-        C = self._c_jrf_paths()
+        skeleton = self.realized_skeleton()
+        hand, gh = skeleton["hand"], skeleton["gh"]
+        C = self.realized_c_jrf()
         R_0_GF = glenoid_frame(*self._landmarks_world_realized())
-        skeleton = {
-            "thorax": world(np.zeros(3)),
-            "sc": world(origin),
-            "gh": gh,
-            "elbow": world(self._v3(self._elbow_joint.getParentFrame().getPositionInGround(s))),
-            "wrist": world(self._v3(self._wrist_joint.getParentFrame().getPositionInGround(s))),
-            "hand": hand,
-        }
         t_min, t_max = self._force_limits()
         return ArmState(
             q=q.copy(),
@@ -343,17 +330,14 @@ class OpenSimArmModel(ArmModel):
             muscles=self.muscles,
             skeleton=skeleton,
             model_name=self.name,
-            weight_distal=self._weight_distal(),
+            weight_distal=self.weight_distal,
         )
 
-    def _weight_distal(self) -> np.ndarray:
+    @property
+    def weight_distal(self) -> np.ndarray:
         """Gravity force (N, model world) on the bodies distal to the GH joint (constant)."""
         mass = sum(self._bodies[b].getMass() for b in self._distal)
         return R_WORLD_FROM_OSIM @ (mass * self._gravity)
-
-    def _c_jrf_paths(self) -> np.ndarray:
-        """C_JRF at the realized state from the current path points (see module docstring)."""
-        return c_jrf_paths(self._paths, self._state, self._distal, R_WORLD_FROM_OSIM)
 
     def _force_limits(self):
         if self.forces == "constant":
@@ -440,6 +424,81 @@ class OpenSimArmModel(ArmModel):
     def scapula_body(self) -> str:
         return self._scapula
 
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        """Every body of the model, in the model's order."""
+        return tuple(self._bodies)
+
+    @property
+    def body_parents(self) -> dict[str, str | None]:
+        """Parent body of each body that is a joint's child (None: ground)."""
+        return {c: pb for c, (_, pb) in self._parent_of.items()}
+
+    @property
+    def skeleton_joint_bodies(self) -> dict[str, str]:
+        """Body in which each skeleton joint centre "gh", "elbow", "wrist" is fixed (the joint's
+        parent body; the centre is the origin of the joint's parent frame)."""
+        joints = {"gh": self._gh_joint, "elbow": self._elbow_joint, "wrist": self._wrist_joint}
+        return {k: j.getParentFrame().findBaseFrame().getName() for k, j in joints.items()}
+
+    @property
+    def mass_properties(self) -> tuple[tuple[str, float, np.ndarray], ...]:
+        """(body, mass in kg, mass centre in the body frame in m) of every body with a mass."""
+        return tuple((b.getName(), mass, self._v3(com)) for b, mass, com in self._mass_bodies)
+
+    @property
+    def gravity_world(self) -> np.ndarray:
+        """Gravitational acceleration (m/s^2) in the world frame."""
+        return R_WORLD_FROM_OSIM @ self._gravity
+
+    # ------------------------------------------------------ the realized posture
+    def realize(self, q: Sequence[float]) -> None:
+        """Set posture ``q`` (couplers followed, range not enforced) and realize the positions;
+        the ``realized_*`` methods read the posture last realized (by any method)."""
+        self._apply_full(self.full_q(self._q7(q)))
+
+    def realized_lengths(self, muscles: Sequence[int] | None = None) -> np.ndarray:
+        """Path lengths (m) of ``muscles`` (indices; all if None) at the realized posture."""
+        paths = self._paths if muscles is None else [self._paths[i] for i in muscles]
+        return np.array([p.getLength(self._state) for p in paths])
+
+    def realized_c_jrf(self, muscles: Sequence[int] | None = None) -> np.ndarray:
+        """C_JRF columns (3 x len(muscles), world frame) of ``muscles`` (indices; all if None) at
+        the realized posture, from the current path points (see module docstring)."""
+        paths = self._paths if muscles is None else [self._paths[i] for i in muscles]
+        return c_jrf_paths(paths, self._state, self._distal, R_WORLD_FROM_OSIM)
+
+    def realized_body_pose(self, name: str) -> np.ndarray:
+        """(3, 4) [R | p] of body ``name`` in the world frame at the realized posture."""
+        X = self._bodies[name].getTransformInGround(self._state)
+        R = np.array([[X.R().get(i, k) for k in range(3)] for i in range(3)])
+        return np.column_stack([R_WORLD_FROM_OSIM @ R, self._world(self._v3(X.p()))])
+
+    def realized_world_origin(self) -> np.ndarray:
+        """The world frame's origin (the SC joint centre, see module docstring) in OpenSim ground
+        coordinates at the realized posture."""
+        return self._v3(self._sc_joint.getParentFrame().getPositionInGround(self._state))
+
+    def realized_skeleton(self) -> dict[str, np.ndarray]:
+        """The :data:`SKELETON_POINTS` in the world frame at the realized posture."""
+        s = self._state
+        origin = self.realized_world_origin()
+
+        def world(p):
+            return R_WORLD_FROM_OSIM @ (np.asarray(p) - origin)
+
+        def joint_centre(j):
+            return world(self._v3(j.getParentFrame().getPositionInGround(s)))
+
+        return {
+            "thorax": world(np.zeros(3)),
+            "sc": world(origin),
+            "gh": joint_centre(self._gh_joint),
+            "elbow": joint_centre(self._elbow_joint),
+            "wrist": joint_centre(self._wrist_joint),
+            "hand": world(self._v3(self._bodies[self.hand_body].findStationLocationInGround(s, self._hand_station))),
+        }
+
     def _landmarks_world_realized(self):
         X = self._bodies[self._scapula].getTransformInGround(self._state)
         Rg = np.array([[X.R().get(i, k) for k in range(3)] for i in range(3)])
@@ -467,15 +526,13 @@ class OpenSimArmModel(ArmModel):
 
     def muscle_lengths(self, q: Sequence[float]) -> np.ndarray:
         """Path lengths (m) at ``q`` with the couplers followed (range not enforced: for FD)."""
-        self._apply_full(self.full_q(self._q7(q)))
-        return np.array([p.getLength(self._state) for p in self._paths])
+        self.realize(q)
+        return self.realized_lengths()
 
     def hand_position(self, q: Sequence[float]) -> np.ndarray:
         """Hand point in the world frame at ``q`` (range not enforced: for FD)."""
-        self._apply_full(self.full_q(self._q7(q)))
-        s = self._state
-        p = self._v3(self._bodies[self.hand_body].findStationLocationInGround(s, self._hand_station))
-        return self._world(p)
+        self.realize(q)
+        return self.realized_skeleton()["hand"]
 
     def __repr__(self) -> str:
         return f"OpenSimArmModel({str(self.path)!r}, forces={self.forces!r})"

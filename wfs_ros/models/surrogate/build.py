@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...conventions import COORDINATES
-from ..base import R_WORLD_FROM_OSIM
 from .fit import cubic_deviation, fit_grid, line_derivatives, neighbour_index, repair_spikes
 from .sampling import (
     DEFAULT_BLOCKS,
@@ -338,24 +337,17 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
 
 def _model_meta(m, layout: Layout) -> dict:
     """The constant geometry the runtime model needs, taken from the exact model."""
-    m._apply_full(m.full_q(layout.q_base))
-    from .sampling import body_pose_world
+    m.realize(layout.q_base)
 
     def local(body, p_world):
-        X = body_pose_world(m, body)
+        X = m.realized_body_pose(body)
         return (X[:, :3].T @ (p_world - X[:, 3])).tolist()
 
-    s = m._state
-
-    def joint_parent_world(j):
-        return m._world(m._v3(j.getParentFrame().getPositionInGround(s)))
-
-    sc = m._sc_origin()
+    skeleton = m.realized_skeleton()
+    joint_bodies = m.skeleton_joint_bodies
     tabulated = {b for b, _, _ in layout.bodies}
     masses = [
-        {"body": b.getName(), "mass": float(mass), "com": [com.get(i) for i in range(3)]}
-        for b, mass, com in m._mass_bodies
-        if b.getName() in tabulated
+        {"body": b, "mass": float(mass), "com": com.tolist()} for b, mass, com in m.mass_properties if b in tabulated
     ]
     return {
         "model_name": m.name,
@@ -368,26 +360,14 @@ def _model_meta(m, layout: Layout) -> dict:
         "bodies": [list(b) for b in layout.bodies],
         "q_base": layout.q_base.tolist(),
         "masses": masses,
-        "gravity_world": (R_WORLD_FROM_OSIM @ m._gravity).tolist(),
-        "weight_distal": m._weight_distal().tolist(),
+        "gravity_world": m.gravity_world.tolist(),
+        "weight_distal": m.weight_distal.tolist(),
         "hand": {"body": m.hand_body, "point": m.hand_point.tolist()},
         "scapula": m.scapula_body,
-        "gh": {"body": m.scapula_body, "point": local(m.scapula_body, joint_parent_world(m._gh_joint))},
-        "elbow": {
-            "body": _parent_body(m._elbow_joint),
-            "point": local(_parent_body(m._elbow_joint), joint_parent_world(m._elbow_joint)),
-        },
-        "wrist": {
-            "body": _parent_body(m._wrist_joint),
-            "point": local(_parent_body(m._wrist_joint), joint_parent_world(m._wrist_joint)),
-        },
-        "thorax_world": m._world(np.zeros(3)).tolist(),
-        "sc_ground": sc.tolist(),
+        **{k: {"body": b, "point": local(b, skeleton[k])} for k, b in joint_bodies.items()},
+        "thorax_world": skeleton["thorax"].tolist(),
+        "sc_ground": m.realized_world_origin().tolist(),
     }
-
-
-def _parent_body(joint) -> str:
-    return joint.getParentFrame().findBaseFrame().getName()
 
 
 __all__ = ["FORMAT_VERSION", "Settings", "build_arrays"]

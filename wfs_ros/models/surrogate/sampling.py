@@ -1,7 +1,8 @@
 """Sampling an OpenSim arm model for its surrogate: layout analysis and grid evaluations.
 
-Everything here calls the exact backend (:class:`~wfs_ros.models.opensim_model.OpenSimArmModel`);
-the fitting and the runtime model never do.
+Everything here calls the exact backend (:class:`~wfs_ros.models.opensim_model.OpenSimArmModel`,
+through its public methods: ``realize`` and the ``realized_*`` queries); the fitting and the
+runtime model never do.
 
 Blocks.  The 7 coordinates are split into blocks (:data:`DEFAULT_BLOCKS`: shoulder, elbow and
 forearm, wrist).  A muscle path is a chain of straight and wrapped segments, each between bodies
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ...conventions import COORDINATES, N_COORDS
-from ..base import R_WORLD_FROM_OSIM, ModelError
+from ..base import ModelError
 
 #: coordinate blocks sampled on grids of their own (indices into COORDINATES)
 DEFAULT_BLOCKS: tuple[tuple[int, ...], ...] = ((0, 1, 2), (3, 4), (5, 6))
@@ -58,36 +59,6 @@ class Task:
     bodies: tuple[tuple[str, str], ...]  # (body, reference body or "" for the world frame)
 
 
-def pull_columns(m, idx: Sequence[int]) -> np.ndarray:
-    """C_JRF columns ``idx`` (world frame) at the realized state of exact model ``m``."""
-    s, D = m._state, m._distal
-    out = np.zeros((3, len(idx)))
-    for c, i in enumerate(idx):
-        cp = m._paths[i].getCurrentPath(s)
-        pts, inD = [], []
-        for k in range(cp.getSize()):
-            pp = cp.get(k)
-            pts.append(m._v3(pp.getLocationInGround(s)))
-            inD.append(pp.getParentFrame().findBaseFrame().getName() in D)
-        f = np.zeros(3)
-        for k in range(len(pts) - 1):
-            if inD[k] != inD[k + 1]:
-                d = pts[k + 1] - pts[k]
-                n = np.linalg.norm(d)
-                if n > 1e-12:
-                    f += d / n if inD[k] else -d / n
-        out[:, c] = R_WORLD_FROM_OSIM @ f
-    return out
-
-
-def body_pose_world(m, name: str) -> np.ndarray:
-    """(3, 4) [R | p] of body ``name`` in the model world frame at the realized state."""
-    X = m._bodies[name].getTransformInGround(m._state)
-    R = np.array([[X.R().get(i, k) for k in range(3)] for i in range(3)])
-    p = m._v3(X.p())
-    return np.column_stack([R_WORLD_FROM_OSIM @ R, m._world(p)])
-
-
 def relative_pose(ref: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Pose (3, 4) of a body in the frame of ``ref`` (both given in the world frame)."""
     Rr, pr = ref[:, :3], ref[:, 3]
@@ -102,15 +73,14 @@ def run_task(task: Task) -> dict[str, np.ndarray]:
     cols = np.empty((n, 3, len(task.cjrf)))
     poses = np.empty((n, len(task.bodies), 3, 4))
     for r, q in enumerate(np.asarray(task.q, dtype=float)):
-        m._apply_full(m.full_q(q))
-        s = m._state
-        lengths[r] = [m._paths[i].getLength(s) for i in task.muscles]
-        cols[r] = pull_columns(m, task.cjrf)
+        m.realize(q)
+        lengths[r] = m.realized_lengths(task.muscles)
+        cols[r] = m.realized_c_jrf(task.cjrf)
         world = {}
         for b, (name, ref) in enumerate(task.bodies):
             for nm in (name, ref):
                 if nm and nm not in world:
-                    world[nm] = body_pose_world(m, nm)
+                    world[nm] = m.realized_body_pose(nm)
             poses[r, b] = relative_pose(world[ref], world[name]) if ref else world[name]
     return {"lengths": lengths, "cjrf": cols, "poses": poses}
 
@@ -182,15 +152,15 @@ def run_grad_task(task: GradTask) -> np.ndarray:
     lo, hi = m.ranges[:, 0], m.ranges[:, 1]
     h = task.step
     out = np.full((len(task.q), len(task.muscles), len(task.coords)), np.nan)
-    paths = [m._paths[i] for i in task.muscles]
     for r, q in enumerate(np.asarray(task.q, dtype=float)):
         want = np.flatnonzero(task.mask[r])
         if not want.size:
             continue
+        muscles = [task.muscles[i] for i in want]
 
-        def lengths(x, want=want):
-            m._apply_full(m.full_q(x))
-            return np.array([paths[i].getLength(m._state) for i in want])
+        def lengths(x, muscles=muscles):
+            m.realize(x)
+            return m.realized_lengths(muscles)
 
         l0 = lengths(q)
         for c, j in enumerate(task.coords):
@@ -235,14 +205,11 @@ def analyse(
     rng = np.random.default_rng(seed)
     lo, hi = m.ranges[:, 0], m.ranges[:, 1]
     nm, nb = len(m.muscles), len(blocks)
-    names = [b for b in m._bodies]
-    every = tuple(range(nm))
+    names = m.body_names
 
     def evaluate(q):
-        m._apply_full(m.full_q(q))
-        s = m._state
-        lengths = np.array([p.getLength(s) for p in m._paths])
-        return lengths, pull_columns(m, every), {b: body_pose_world(m, b) for b in names}
+        m.realize(q)
+        return m.realized_lengths(), m.realized_c_jrf(), {b: m.realized_body_pose(b) for b in names}
 
     dl = np.zeros((nm, nb))
     dc = np.zeros((nm, nb))
@@ -359,7 +326,7 @@ def choose_base(m, blocks, rng, tries: int = 12) -> np.ndarray:
 
 def _body_layout(m, blocks, dp) -> list[tuple[str, str, int]]:
     """(body, reference body, block) for every body that moves, parents before children."""
-    parent = {c: pb for c, (_, pb) in m._parent_of.items()}
+    parent = m.body_parents
     block_of = {}
     for b, d in dp.items():
         ks = [k for k in range(len(blocks)) if d[k] > 1e-12]
