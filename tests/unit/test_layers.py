@@ -115,3 +115,37 @@ def test_the_check_sees_forbidden_imports():
         "import rclpy\nfrom ..models import load_model\nfrom .. import conventions\n", "wfs_ros.core.probe"
     )
     assert _forbidden("wfs_ros.core.probe", names) == ["rclpy", "wfs_ros.models"]
+
+
+SURROGATE = sorted((PKG / "models" / "surrogate").glob("*.py"))
+
+
+def _private_reads(source: str) -> list[str]:
+    """``obj._name`` attribute accesses in ``source`` on anything but ``self`` / ``cls`` (dunders allowed)."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Attribute) or not node.attr.startswith("_"):
+            continue
+        if node.attr.startswith("__") and node.attr.endswith("__"):
+            continue
+        if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+            continue
+        out.append((node.lineno, f"line {node.lineno}: {ast.unparse(node)}"))
+    return [text for _, text in sorted(out)]
+
+
+def test_surrogate_package_exists():
+    assert {p.name for p in SURROGATE} >= {"sampling.py", "build.py", "model.py"}
+
+
+@pytest.mark.parametrize("path", SURROGATE, ids=lambda p: p.name)
+def test_surrogate_reads_no_private_attributes(path):
+    """The surrogate samples the OpenSim backend through its public methods only."""
+    bad = _private_reads(path.read_text())
+    assert not bad, f"{path.name} reads private attributes of other objects: {bad}"
+
+
+def test_the_check_sees_private_reads():
+    """Positive control: a model's private state is caught, own attributes and dunders are not."""
+    src = "m._state.x\nself._a = cls._b\nf(m)._paths[0]\nx.__class__\n"
+    assert _private_reads(src) == ["line 1: m._state", "line 3: f(m)._paths"]
