@@ -1,6 +1,7 @@
 # The arm's force capacity at the hand for one joint state: the compact answer for controllers.
-# One message per input stamp on ~/capacity, whatever the status.  The full polytope (vertices,
-# triangles, per-vertex GH JRF) is wfs_msgs/WrenchFeasibleSet on ~/wfs.
+# One message per input stamp on ~/capacity, whatever the status, published as soon as the exact
+# capacities of that stamp are computed (before its polytope).  The full polytope (vertices,
+# triangles, per-vertex GH JRF) is wfs_msgs/WrenchFeasibleSet on ~/wfs, for the same stamp, after.
 #
 # Units: SI (N, m, s).  Frames: every vector and point is in the output frame, header.frame_id:
 # the robot's frame when the node's parameter base_frame is set (the thorax pose in it from
@@ -11,9 +12,15 @@
 # (front = anterior of the thorax, left = the subject's left, ...) whatever the output frame, so
 # named_capacities do not depend on it.
 #
-# Capacity along any direction u (unit): the largest lam with n_i . (lam u) <= offset_i for every
-# face i, i.e. min over faces with n_i . u > 0 of offset_i / (n_i . u)
-# (python: wfs_ros.capacity.capacity_along(msg, u)).
+# Exact and approximate numbers: named_capacities, capacities, gh_jrf, utilization and
+# force_margin are exact at this answer's posture (one LP each, optimal within tolerance) when
+# capacities_exact is true.  face_planes is the newest polytope finished when the answer left:
+# that of the input stamped polytope_stamp (the previous input's, or an older one's, when this
+# stamp's polytope was still being refined), an inner approximation within tolerance_reached N of
+# the exact set at that posture.  Capacity along any other direction u (unit) from it: the
+# largest lam with n_i . (lam u) <= offset_i for every face i, i.e. min over faces with n_i . u > 0
+# of offset_i / (n_i . u) (python: wfs_ros.capacity.capacity_along(msg, u), which gives the exact
+# value along the configured directions).
 
 # stamp    = the sensor_msgs/JointState stamp this answers (not the compute time);
 # frame_id = the output frame (base_frame, else the model world frame).
@@ -34,13 +41,19 @@ uint8 STATUS_INTERNAL_ERROR=10 # not computed: unexpected error in the node (sta
 uint8 STATUS_POSE_STALE=11     # not computed: no thorax pose within pose_timeout at or before the stamp
 uint8 STATUS_POSE_INVALID=12   # not computed: the thorax pose for the stamp is invalid (reason in status_text)
 # Only STATUS_OK, STATUS_ITERATION_CAP and STATUS_INPUT_CLAMPED carry a capacity; every other
-# status has NaN capacities, a NaN gh_jrf and empty face_planes.
+# status has NaN capacities, a NaN gh_jrf and empty face_planes.  A computed answer has STATUS_OK
+# (or STATUS_INPUT_CLAMPED) whatever its polytope's state: polytope_status says that.
 uint8 status
 string status_text
 
-float64 tolerance_reached     # N, largest remaining gap between the inner polytope and the exact set
-float64 compute_time          # s, wall-clock time of the computation (NaN when not computed)
-bool warm_start               # true if seeded from the previous cycle
+bool capacities_exact         # true: the capacities and the force fields are exact at this posture
+float64 compute_time          # s, wall-clock time of this answer's computation (NaN when not computed)
+bool warm_start               # true if the capacities' LPs started from the previous cycle's bases
+
+# ---- the polytope of face_planes ------------------------------------------------------------
+builtin_interfaces/Time polytope_stamp  # the input stamp it was computed for (zero: no polytope yet)
+uint8 polytope_status         # STATUS_OK: within the node's tolerance; STATUS_ITERATION_CAP: cut, or none
+float64 tolerance_reached     # N, largest remaining gap between that inner polytope and the exact set
 
 geometry_msgs/Point hand_position   # m, hand point, output frame
 
@@ -49,11 +62,12 @@ float64[] named_capacities    # N, max force along each of named_directions
 float64[] directions          # unit, 3 per direction: the configured output directions, output frame
 float64[] capacities          # N, max force along each of directions
 
-# GH joint reaction force F_H/S (N) for the tensions of the polytope vertex that maximises the
-# first configured direction (the shoulder load of the strongest push that way), output frame.
+# GH joint reaction force F_H/S (N) of the muscle tensions of the capacity along the first
+# configured direction (the shoulder load of the strongest push that way; "front" when no direction
+# is configured), output frame.
 geometry_msgs/Vector3 gh_jrf
 
-# The inner polytope as half-spaces {F : n . F <= offset}: 4 numbers per face
+# The inner polytope (of polytope_stamp) as half-spaces {F : n . F <= offset}: 4 numbers per face
 # (n_x, n_y, n_z unit outward in the output frame, offset N).
 float64[] face_planes
 
@@ -63,8 +77,8 @@ float64[] face_planes
 # given only when it is right; otherwise NaN, and force_status_text says why (no matching wrench,
 # NaN/inf force, stamp from the future, unknown frame_id, a force no muscle tensions produce, ...).
 float64[3] applied_force          # N, the force used, in the frame of header.frame_id
-float64 utilization               # |F| / capacity along F's direction (1 = on the polytope's boundary)
-float64 force_margin              # N, min over faces of (offset - n . F): negative = outside the polytope
+float64 utilization               # |F| / exact capacity along F's direction (1 = on the feasible set's boundary)
+float64 force_margin              # N, exact capacity along F's direction minus |F|: negative = beyond it
 # From the minimum-effort muscle tensions producing F under the node's constraint mode
 # (min sum (t_i / t_max_i)^2); NaN when no tensions produce F:
 float64[3] gh_jrf_at_force        # N, GH joint reaction F_H/S in the glenoid-fossa frame (F_n, F_y, F_z)

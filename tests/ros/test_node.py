@@ -187,7 +187,7 @@ def _make_bag(path: Path, n: int = 120):
 def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
     from wfs_msgs.msg import WrenchFeasibleSet as W
 
-    from wfs_ros.core.exact import support_lp
+    from wfs_ros.core.exact import ray_lp, support_lp
     from wfs_ros.core.problem import build_lp
     from wfs_ros.ros.convert import GEOMETRY_CODES
 
@@ -244,20 +244,32 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
     for a in superseded:  # a status answer carries no polytope
         assert len(a.vertices) == 0 and len(a.triangles) == 0 and len(a.jrf_gf) == 0
         assert all(math.isnan(c) for c in a.named_capacities)
-    # the compact answers: the same stamps, in the same order, with the same statuses and capacities
+    # the compact answers: the same stamps, in the same order; a computed one carries the same exact
+    # capacities as the polytope answer of its stamp, and the face planes of an earlier stamp's polytope
     caps = list(chk.capacities)
     assert [_stamp(c) for c in caps] == stamps
     by_stamp = {_stamp(a): a for a in answers}
+    with_planes = 0
     for c in caps:
         a = by_stamp[_stamp(c)]
-        assert c.status == a.status and c.status_text == a.status_text
-        if c.status in GEOMETRY_CODES:
-            assert list(c.face_planes) == list(a.face_planes) and list(c.capacities) == list(a.capacities)
-            assert list(c.named_capacities) == list(a.named_capacities) and c.compute_time == a.compute_time
+        if a.status in GEOMETRY_CODES:
+            assert c.status in (W.STATUS_OK, W.STATUS_INPUT_CLAMPED) and c.capacities_exact
+            assert list(c.capacities) == list(a.capacities) and list(c.named_capacities) == list(a.named_capacities)
             assert all(math.isfinite(x) for x in (c.gh_jrf.x, c.gh_jrf.y, c.gh_jrf.z))
+            p = c.polytope_stamp.sec * 1_000_000_000 + c.polytope_stamp.nanosec
+            if p:  # the newest polytope finished before this answer: an earlier computed stamp's
+                assert p < _stamp(c) and by_stamp[p].status in GEOMETRY_CODES
+                assert list(c.face_planes) == list(by_stamp[p].face_planes)
+                assert c.tolerance_reached == by_stamp[p].tolerance_reached
+                assert c.polytope_status == by_stamp[p].status
+                with_planes += 1
+            else:
+                assert len(c.face_planes) == 0
         else:
+            assert c.status == a.status and c.status_text == a.status_text
             assert len(c.face_planes) == 0 and all(math.isnan(x) for x in c.capacities)
-            assert math.isnan(c.gh_jrf.x)
+            assert math.isnan(c.gh_jrf.x) and not c.capacities_exact
+    assert with_planes >= len(computed) - 1
 
     model, eng = reference
     names = list(NAMED_DIRECTIONS)
@@ -270,17 +282,23 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
         V = np.array(a.vertices).reshape(-1, 3)
         assert len(a.triangles) == 3 * (len(a.face_planes) // 4) and len(a.face_planes) % 4 == 0
         assert len(a.jrf_gf) == 3 * len(V) and len(V) == len(a.shear_compression_ratio)
-        # named capacities and supports agree within the tolerance
-        np.testing.assert_allclose(a.named_capacities, [ref.named[k] for k in names], atol=TOL)
-        np.testing.assert_allclose(a.capacities, ref.capacities, atol=TOL)
+        # the capacities are exact: a cold LP at the same posture, whatever the polytope's state
         lp = build_lp(ref.state, eng.options)
+        cold = [ray_lp(lp, u)[0] for u in NAMED_DIRECTIONS.values()]
+        np.testing.assert_allclose(a.named_capacities, cold, rtol=1e-7, atol=1e-6)
+        np.testing.assert_allclose(a.named_capacities, [ref.named[k] for k in names], rtol=1e-7, atol=1e-6)
+        np.testing.assert_allclose(a.capacities, ref.capacities, rtol=1e-7, atol=1e-6)
+        final = a.status in (W.STATUS_OK, W.STATUS_INPUT_CLAMPED) and a.tolerance_reached <= TOL
+        assert final or a.status == W.STATUS_ITERATION_CAP  # a polytope cut by a newer input says so
+        assert math.isfinite(a.tolerance_reached)
         for c in list(NAMED_DIRECTIONS.values()) + [np.array([1.0, 1.0, 1.0]) / math.sqrt(3)]:
             h_msg, h_ref = float(np.max(V @ c)), res.support_value(c)
             h_exact, _ = support_lp(lp, c)
-            assert abs(h_msg - h_ref) <= TOL + 1e-6
             assert h_msg <= h_exact + 1e-6  # message vertices are feasible forces
-            assert h_exact - h_msg <= 2 * TOL
-        if not a.warm_start:  # a cold cycle is deterministic: same polytope
+            assert h_exact - h_msg <= (TOL if final else a.tolerance_reached) + TOL  # as tight as it says
+            if final:
+                assert abs(h_msg - h_ref) <= TOL + 1e-6
+        if final and not a.warm_start:  # a cold cycle run to the end is deterministic: same polytope
             assert len(V) == len(res.vertices)
             np.testing.assert_allclose(V, res.vertices, atol=1e-6)
             np.testing.assert_allclose(np.array(a.jrf_gf).reshape(-1, 3), res.jrf_gf, atol=1e-4)

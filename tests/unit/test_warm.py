@@ -73,29 +73,32 @@ def test_large_jump_starts_cold(model, motion):
 
 
 def test_status_change_resets_warm_start(model, motion):
+    """An empty set in between: the cycle after it starts cold, in both stages."""
     from dataclasses import replace
 
-    eng = CapacityEngine(model, WFSOptions(constraints="disloc+comp", f_max=1500.0))
-    eng.compute(motion[0])
-    # make the next posture infeasible through the model's passive forces
-    st = model.state(motion[1])
+    class Switchable:
+        """The model, or (``hot``) the model whose passive tensions exceed what the GH joint bears."""
 
-    class Hot:
         ranges = model.ranges
+
+        def __init__(self):
+            self.hot = False
 
         def state(self, q):
             s = model.state(q)
-            return replace(s, t_min=0.5 * s.t_max)
+            return replace(s, t_min=0.9 * s.t_max) if self.hot else s
 
-    eng.model = Hot()
-    eng.options = WFSOptions(constraints="disloc+comp", f_max=1.0)
-    bad = eng.compute(motion[1]).result
-    assert bad.status == "gh_infeasible" and bad.empty
-    eng.model = model
-    eng.options = WFSOptions()
-    good = eng.compute(motion[2]).result
-    assert good.status == "ok" and not good.warm
-    assert st is not None
+    arm = Switchable()
+    eng = CapacityEngine(arm, WFSOptions(constraints="disloc+comp", f_max=1500.0))
+    assert eng.compute(motion[0]).result.status == "ok"
+    arm.hot = True
+    bad = eng.compute(motion[1])
+    assert bad.status in ("gh_infeasible", "infeasible") and np.all(np.isnan(bad.capacities))
+    assert bad.result.status in ("gh_infeasible", "infeasible") and bad.result.empty
+    arm.hot = False
+    good = eng.compute(motion[2])
+    assert good.result.status == "ok" and not good.result.warm
+    assert good.ok and np.all(np.isfinite(list(good.named.values())))
 
 
 def test_cold_cycles_do_not_depend_on_history(model, motion):

@@ -1,115 +1,244 @@
-"""Per-cycle capacity computation: posture -> matrices -> LP -> (warm) ICHM -> capacities.
+"""Per-cycle capacity computation in two stages, and the warm-start state between cycles.
 
-What the node, the CLI and the benchmarks call every cycle; keeps the warm-start state between
-calls.
+1. :meth:`CapacityEngine.capacities`: posture -> matrices -> LP data -> the exact capacities a
+   controller reads (the configured directions, the six named ones and any extra ones, such as a
+   measured force's), one warm LP each (:mod:`.capacities`).
+2. :meth:`CapacityEngine.refine`: the polytope of the same posture by the warm ICHM, until it is
+   final, its deadline passes or ``preempt()`` says a newer input waits (then it is cut, with its
+   reached tolerance, and the next cycle goes on refining it).
+
+:meth:`CapacityEngine.compute` runs both, for the CLI, the study and the atlas.  The engine owns
+every piece of its state: callers change it through :meth:`configure`, :meth:`reset` and
+:meth:`recover` only.
 """
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ..conventions import NAMED_DIRECTIONS, Status
 from ..lp import make_backend
 from .basis import BasisSet
+from .capacities import CapacityLPs, ExactCapacities
 from .problem import LPData, WFSOptions, build_lp
-from .result import OK, WFSResult
+from .result import WFSResult
 from .solve import solve_wfs
+
+_NAMED = np.array(list(NAMED_DIRECTIONS.values()))
 
 
 @dataclass
 class Cycle:
-    """One cycle's output."""
+    """One cycle: the exact capacities of stage 1 and, once refined, the polytope (``result``)."""
 
     q: np.ndarray
-    state: object  # ArmState
-    result: WFSResult
-    capacities: np.ndarray  # along the configured directions, N
-    named: dict[str, float]
-    timings: dict[str, float] = field(default_factory=dict)  # s: matrices, constraints, ichm, capacities, total
+    state: Any  # ArmState
+    lp: LPData
+    capacities: np.ndarray  # (P,) N, exact, along the configured directions (NaN where none)
+    named: dict[str, float]  # N, exact, along the named directions
+    extra: dict[str, float]  # N, exact, along the extra directions of :meth:`CapacityEngine.capacities`
+    exact: ExactCapacities  # every direction's LP: configured, named, extra (in that order)
+    status: Status  # of stage 1: OK, or why no capacity (GH_INFEASIBLE, INFEASIBLE, SOLVER_FAILURE)
+    detail: str = ""
+    jrf_world: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))  # N, GH reaction (text below)
+    result: WFSResult | None = None  # the polytope, set by :meth:`CapacityEngine.refine`
+    # s: matrices, constraints, capacities, stage1; after refine also ichm, total
+    timings: dict[str, float] = field(default_factory=dict)
     force: Any = None  # the measured hand force's ForceAnalysis (core.force_analysis), set by the node
+
+    @property
+    def ok(self) -> bool:
+        """Whether stage 1 gave capacities."""
+        return self.status == Status.OK
+
+    def extra_tensions(self, key: str) -> np.ndarray | None:
+        """The optimal tensions of the extra direction ``key`` (None if it has none)."""
+        names = list(self.extra)
+        if key not in names:
+            return None
+        i = len(self.capacities) + len(self.named) + names.index(key)
+        t = self.exact.tensions[i]
+        return t if self.exact.exact[i] else None
 
 
 class CapacityEngine:
-    """Keeps the model, the options, one LP backend and the warm-start state.  Not thread-safe:
-    one engine (and its model) per thread."""
+    """The model, the options, the LP backends and the warm-start state of both stages.  Not
+    thread-safe: one engine (and its model) per thread.
+
+    ``jrf_world`` of a cycle is the GH reaction of the optimal tensions of the first configured
+    direction's capacity (the shoulder load of the strongest push that way; "front" when no
+    direction is configured)."""
 
     def __init__(
         self, model, options: WFSOptions | None = None, directions=None, warm: bool = True, max_jump: float = 0.15
     ):
         self.model = model
-        self.options = options or WFSOptions()
-        d = np.zeros((0, 3)) if directions is None else np.asarray(directions, dtype=float).reshape(-1, 3)
-        norms = np.linalg.norm(d, axis=1)
-        if np.any(norms <= 0) or not np.all(np.isfinite(d)):
-            raise ValueError("output directions must be finite and non-zero")
-        self.directions = d / norms[:, None] if len(d) else d
-        self.warm = warm
-        self.max_jump = max_jump  # rad: a larger posture change between cycles starts cold
-        self.backend = make_backend(self.options.lp)
-        self.last: Cycle | None = None
+        self._options = options or WFSOptions()
+        self._directions = _unit_rows(directions)
+        self._warm = bool(warm)
+        self.max_jump = float(max_jump)  # rad: a larger posture change between cycles starts cold
+        self._backend = make_backend(self._options.lp)
+        self._lines = CapacityLPs(self._options.lp, tol=self._options.tol)
+        self._last: Cycle | None = None
         self._q_prev: np.ndarray | None = None
         self._seeds: BasisSet | None = None
         self._V2: np.ndarray | None = None
         self._reserve = 0.0  # s: the last cycle's time after its ICHM loop (assembly, capacities)
 
+    # -- state, read-only from outside
+    @property
+    def options(self) -> WFSOptions:
+        return self._options
+
+    @property
+    def directions(self) -> np.ndarray:
+        """(P, 3) unit: the configured directions (model world frame)."""
+        return self._directions
+
+    @property
+    def warm(self) -> bool:
+        return self._warm
+
+    @property
+    def last(self) -> Cycle | None:
+        """The newest cycle computed (stage 1 at least)."""
+        return self._last
+
+    # -- changes
+    def configure(self, options: WFSOptions | None = None, *, warm: bool | None = None, directions=None) -> None:
+        """New options, warm-start switch or configured directions; any change of options or warm
+        start makes the next cycle cold."""
+        if options is not None and options != self._options:
+            if options.lp != self._options.lp:
+                self._backend = make_backend(options.lp)
+            self._lines.configure(options.lp, options.tol)
+            self._options = options
+            self.reset()
+        if warm is not None and bool(warm) != self._warm:
+            self._warm = bool(warm)
+            self.reset()
+        if directions is not None:
+            self._directions = _unit_rows(directions)
+
     def reset(self) -> None:
-        """Forget the warm-start state (next cycle is cold)."""
+        """Forget the warm-start state (the next cycle is cold) and the last cycle."""
         self._seeds = None
         self._V2 = None
         self._q_prev = None
+        self._last = None
+        self._lines.reset()
 
-    def set_options(self, options: WFSOptions) -> None:
-        if options.lp != self.options.lp:
-            self.backend = make_backend(options.lp)
-        self.options = options
+    def recover(self) -> None:
+        """After a failed cycle: cold, with new LP backends (no solver state survives)."""
         self.reset()
+        self._backend = make_backend(self._options.lp)
+        self._lines = CapacityLPs(self._options.lp, tol=self._options.tol)
 
-    def compute(self, q) -> Cycle:
+    # -- stage 1
+    def capacities(self, q, directions=None, extra: Mapping[str, Any] | None = None) -> Cycle:
+        """Stage 1 at posture ``q``: the exact capacities along the configured directions (or
+        ``directions``, model world frame, for this cycle only), the named ones and ``extra``
+        (name -> direction)."""
         t0 = time.perf_counter()
         state = self.model.state(q)
-        q = state.q
+        q = np.asarray(state.q, float)
         if self._q_prev is not None and np.max(np.abs(q - self._q_prev)) > self.max_jump:
             self.reset()
         self._q_prev = q
         t1 = time.perf_counter()
-        lp = build_lp(state, self.options, previous_V2=self._V2 if self.warm else None)
+        lp = build_lp(state, self._options, previous_V2=self._V2 if self._warm else None)
         self._V2 = lp.V2
         t2 = time.perf_counter()
-        deadline = None
-        if self.options.time_budget > 0:  # the cycle's budget, less what the answer needs after the ICHM
-            deadline = t0 + self.options.time_budget - self._reserve
-        res = self._solve(lp, deadline)
+        D = self._directions if directions is None else _unit_rows(directions)
+        extra = dict(extra or {})
+        rows = [D, _NAMED] + ([np.asarray(list(extra.values()), float).reshape(-1, 3)] if extra else [])
+        keys = [("d", i) for i in range(len(D))] + list(NAMED_DIRECTIONS) + [("x", k) for k in extra]
+        U = np.vstack(rows)
+        if not self._warm:
+            self._lines.reset()
+        ex = self._lines.solve(lp, U, keys)
         t3 = time.perf_counter()
-        caps = res.capacities(self.directions) if len(self.directions) else np.zeros(0)
-        named = res.named_capacity()
-        t4 = time.perf_counter()
-        # from the end of the ICHM's refinement to the end of the cycle (result, GH, capacities)
-        after = t4 - t2 - sum(res.phases.values()) + res.phases.get("finish", 0.0)
-        self._reserve = min(max(after, 0.0), 0.5 * self.options.time_budget)
+        nd, nn = len(D), len(_NAMED)
+        status, detail = Status.OK, ""
+        if not ex.exact.any():
+            status, detail = self._why_none(lp, ex)
+        elif ex.reasons:
+            detail = "; ".join(f"no exact capacity along {_key_text(keys[i])}: {why}" for i, why in ex.reasons.items())
+        jrf = np.full(3, math.nan)
+        first = 0 if nd else nd  # the first configured direction, else "front"
+        if ex.exact[first]:
+            jrf = lp.jrf_world(ex.tensions[first])
         cyc = Cycle(
-            q=np.asarray(q, float),
+            q=q,
             state=state,
-            result=res,
-            capacities=caps,
-            named=named,
-            timings={
-                "matrices": t1 - t0,
-                "constraints": t2 - t1,
-                "ichm": t3 - t2,
-                "capacities": t4 - t3,
-                "total": t4 - t0,
-            },
+            lp=lp,
+            capacities=ex.values[:nd].copy(),
+            named=dict(zip(NAMED_DIRECTIONS, ex.values[nd : nd + nn].tolist())),
+            extra=dict(zip(extra, ex.values[nd + nn :].tolist())),
+            exact=ex,
+            status=status,
+            detail=detail,
+            jrf_world=jrf,
+            timings={"matrices": t1 - t0, "constraints": t2 - t1, "capacities": t3 - t2, "stage1": t3 - t0},
         )
-        self.last = cyc
+        self._last = cyc
         return cyc
 
-    def _solve(self, lp: LPData, deadline: float | None = None) -> WFSResult:
-        res = solve_wfs(lp, self.options, self.backend, self._seeds if self.warm else None, deadline)
-        # a status change or failure: the next cycle starts cold; a cycle cut short by the time
-        # budget hands its polytope on, so the next cycle goes on refining it
-        go_on = res.ok and (res.status == OK or res.budget_cut)
-        self._seeds = res.bases if (go_on and self.warm) else None
+    def _why_none(self, lp: LPData, ex: ExactCapacities) -> tuple[Status, str]:
+        """The status of a posture where no direction got a capacity: an empty set, or a solver failure."""
+        why = "; ".join(sorted(set(ex.reasons.values())))
+        if len(ex.infeasible) == len(ex.values):
+            if lp.G.size:
+                return (
+                    Status.GH_INFEASIBLE,
+                    f"no muscle tensions satisfy the GH constraints along any direction ({why})",
+                )
+            return Status.INFEASIBLE, f"no muscle tensions satisfy equilibrium and bounds along any direction ({why})"
+        return Status.SOLVER_FAILURE, why
+
+    # -- stage 2
+    def refine(self, cyc: Cycle, deadline: float | None = None, preempt: Callable[[], bool] | None = None) -> WFSResult:
+        """Stage 2: the polytope at ``cyc``'s posture (``cyc.result``), warm from the last polytope.
+        ``deadline`` (``time.perf_counter()``; None: the options' ``time_budget`` from now, or none)
+        and ``preempt`` (asked between LP batches) cut it short."""
+        t0 = time.perf_counter()
+        if deadline is None and self._options.time_budget > 0:
+            deadline = t0 + self._options.time_budget - self._reserve
+        res = solve_wfs(cyc.lp, self._options, self._backend, self._seeds if self._warm else None, deadline, preempt)
+        # a status change or failure: the next cycle starts cold; a cut polytope is handed on, so
+        # the next cycle goes on refining it
+        go_on = res.ok and (res.status == Status.OK or res.budget_cut)
+        self._seeds = res.bases if (go_on and self._warm) else None
+        t1 = time.perf_counter()
+        after = t1 - t0 - sum(res.phases.values()) + res.phases.get("finish", 0.0)
+        self._reserve = min(max(after, 0.0), 0.5 * self._options.time_budget)
+        cyc.result = res
+        cyc.timings["ichm"] = t1 - t0
+        cyc.timings["total"] = cyc.timings.get("stage1", 0.0) + (t1 - t0)
         return res
+
+    def compute(self, q, directions=None, extra: Mapping[str, Any] | None = None) -> Cycle:
+        """Both stages at ``q``; the polytope is refined to the options' tolerance and budget."""
+        cyc = self.capacities(q, directions, extra)
+        self.refine(cyc)
+        return cyc
+
+
+def _unit_rows(directions) -> np.ndarray:
+    d = np.zeros((0, 3)) if directions is None else np.asarray(directions, dtype=float).reshape(-1, 3)
+    norms = np.linalg.norm(d, axis=1)
+    if np.any(norms <= 0) or not np.all(np.isfinite(d)):
+        raise ValueError("output directions must be finite and non-zero")
+    return d / norms[:, None] if len(d) else d
+
+
+def _key_text(key) -> str:
+    if isinstance(key, tuple):
+        return f"direction {key[1]}" if key[0] == "d" else str(key[1])
+    return str(key)

@@ -1,13 +1,21 @@
 """How close a measured hand force is to the capacity and to GH dislocation.
 
-For a hand force ``F`` (N, model world frame: the force the hand applies, as the WFS's ``F(t)``)
-and the cycle's result (its polytope and LP data):
+For a hand force ``F`` (N, model world frame: the force the hand applies, as the WFS's ``F(t)``),
+either at a posture's LP data with the exact capacity ``c`` along ``F``'s direction
+(:meth:`ForceAnalyzer.analyse_at`, what the node does every cycle):
+
+* ``utilization = |F| / c`` (1 = on the feasible set's boundary) and ``force_margin = c - |F|``
+  (N, negative = beyond what the arm produces along that direction), both exact; ``F`` with
+  ``|F| > c`` is outside the feasible set;
+
+or against a cycle's polytope (:meth:`ForceAnalyzer.analyse`):
 
 * ``utilization = |F| / c(F/|F|)`` with ``c(u)`` the capacity along ``u`` read from the inner
-  polytope, as the answer's capacities (1 = on its boundary; an upper bound of the exact ratio,
-  since the inner polytope lies inside the exact set);
+  polytope (an upper bound of the exact ratio, since the inner polytope lies inside the exact set);
 * ``force_margin = min_i (offset_i - n_i . F)`` over the inner polytope's faces (N, negative =
   outside it);
+
+and in both cases
 * the minimum-effort muscle tensions producing ``F`` under the LP's constraints (the node's
   constraint mode): ``min sum_i (t_i / t_max,i)^2`` s.t. ``F(t) = F`` (i.e. ``J^T F = -L^T t``,
   with the gravity bias when it is on), ``t_min <= t <= t_max`` and the GH rows ``G t <= h``;
@@ -19,8 +27,8 @@ and the cycle's result (its polytope and LP data):
   ellipse of the options' ratios), the compression magnitude ``-F_n`` (N) and the largest
   activation.
 
-``F`` beyond the outer bound ``{n_i . F <= support_i}`` (which contains the exact set) is
-infeasible without a QP; between the inner and the outer bound the QP decides.  An infeasible or
+Against a polytope, ``F`` beyond the outer bound ``{n_i . F <= support_i}`` (which contains the
+exact set) is infeasible without a QP; between the inner and the outer bound the QP decides.  An infeasible or
 unsolved QP gives NaN tension quantities and says why; utilization and margin are still given.
 """
 
@@ -34,6 +42,7 @@ import numpy as np
 
 from ..lp.qp import HighsLeastNorm, OsqpLeastNorm, QPSolution
 from .constraints import ellipse_measure
+from .problem import LPData, WFSOptions
 from .result import WFSResult
 
 OK = "ok"
@@ -112,6 +121,30 @@ class ForceAnalyzer:
         out.time_s = time.perf_counter() - t0
         return out
 
+    def analyse_at(self, lp: LPData, force, capacity: float, options: WFSOptions | None = None) -> ForceAnalysis:
+        """The analysis of ``force`` at the posture of ``lp``, with ``capacity`` the exact capacity
+        (N) along its direction (NaN: none; the tension quantities are still computed)."""
+        t0 = time.perf_counter()
+        F = np.asarray(force, dtype=float).reshape(-1)
+        if F.shape != (3,) or not np.all(np.isfinite(F)):
+            out = not_analysed(BAD_FORCE, f"hand force must be 3 finite numbers, got {F.tolist()}")
+        else:
+            out = ForceAnalysis(OK, "", applied_force=F.copy())
+            size = float(np.linalg.norm(F))
+            if math.isfinite(capacity):
+                out.utilization = size / capacity if capacity > 0 else (0.0 if size == 0 else math.inf)
+                out.force_margin = float(capacity - size)
+            if math.isfinite(capacity) and size > capacity + self.force_tol + 1e-6 * size:
+                out.status = OUTSIDE
+                out.text = (
+                    f"the force is outside the feasible set: {size - capacity:.3g} N beyond the capacity "
+                    "along its direction; no muscle tensions produce it"
+                )
+            else:
+                out = self._tensions(lp, options, F, out)
+        out.time_s = time.perf_counter() - t0
+        return out
+
     def _analyse(self, result: WFSResult, force) -> ForceAnalysis:
         F = np.asarray(force, dtype=float).reshape(-1)
         if F.shape != (3,) or not np.all(np.isfinite(F)):
@@ -134,11 +167,9 @@ class ForceAnalyzer:
                     f"(face {i}); no muscle tensions produce it"
                 )
                 return out
-        return self._tensions(result, F, out)
+        return self._tensions(result.lp, result.options, F, out)
 
-    def _tensions(self, result: WFSResult, F: np.ndarray, out: ForceAnalysis) -> ForceAnalysis:
-        lp = result.lp
-        assert lp is not None
+    def _tensions(self, lp: LPData, opts: WFSOptions | None, F: np.ndarray, out: ForceAnalysis) -> ForceAnalysis:
         s = np.maximum(np.asarray(lp.ub, float), 1e-9)  # a = t / s
         A = np.vstack([lp.A_eq, lp.A_F, lp.G]) * s[None, :]
         rhs_eq = np.concatenate([lp.b_eq, F - lp.b_F])
@@ -173,7 +204,6 @@ class ForceAnalyzer:
         jrf = lp.jrf_gf(t)
         out.gh_jrf_gf = jrf
         out.gh_compression = float(-jrf[0])
-        opts = result.options
         if float(np.linalg.norm(jrf)) < NO_GH_LOAD_N:
             out.gh_ellipse_measure = 0.0
             out.text = "no GH load (ellipse measure 0)"

@@ -61,7 +61,8 @@ class WFSResult:
     lp_count: int = 0
     time_s: float = 0.0
     warm: bool = False
-    budget_cut: bool = False  # an iteration-cap result because the time budget ran out
+    budget_cut: bool = False  # an iteration-cap result cut by its deadline or by a newer input
+    preempted: bool = False  # cut because a newer input arrived (preempt)
     detail: str = ""
     options: WFSOptions | None = None
     lp: LPData | None = None  # the LP data used (for exact queries and certification)
@@ -142,4 +143,5 @@ class WFSResult:
             "time_s": self.time_s,
             "warm": self.warm,
             "budget_cut": self.budget_cut,
+            "preempted": self.preempted,
         }

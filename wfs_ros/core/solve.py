@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 from ..lp import make_backend
 from ..lp.base import LPBackend
 from .basis import BasisSet
@@ -12,7 +15,8 @@ from .result import WFSResult
 
 
 def ichm_settings(options: WFSOptions) -> ICHMSettings:
-    return ICHMSettings(tol=options.tol, max_lps=options.max_lps, time_budget=options.time_budget)
+    """The ICHM settings of ``options`` (the time budget is a deadline: :func:`solve_wfs`)."""
+    return ICHMSettings(tol=options.tol, max_lps=options.max_lps)
 
 
 def solve_wfs(
@@ -21,10 +25,14 @@ def solve_wfs(
     backend: LPBackend,
     seeds: BasisSet | None = None,
     deadline: float | None = None,
+    preempt: Callable[[], bool] | None = None,
 ) -> WFSResult:
-    """The result of the ICHM on ``lp`` with the GH quantities of its vertices.  ``deadline``
-    (``time.perf_counter()``) replaces ``options.time_budget`` counted from the ICHM's start."""
-    res = ichm(lp, backend, ichm_settings(options), seeds, deadline)
+    """The result of the ICHM on ``lp`` with the GH quantities of its vertices, cut at
+    ``deadline`` (``time.perf_counter()``; None: ``options.time_budget`` from now, 0 = none) or
+    when ``preempt()`` is true (asked between LP batches)."""
+    if deadline is None and options.time_budget > 0:
+        deadline = time.perf_counter() + options.time_budget
+    res = ichm(lp, backend, ichm_settings(options), seeds, deadline, preempt)
     add_gh_quantities(res, lp, options.ratio_cc, options.ratio_ap)
     res.options, res.backend = options, backend
     return res

@@ -2,12 +2,13 @@
 
 * :func:`status_code` - a core / input status string -> ``STATUS_*`` value;
 * :func:`capacity_message` / :func:`status_only_capacity` - ``WrenchCapacity``, the compact
-  answer on ``~/capacity`` (every input stamp); :func:`set_force_fields` - its measured-force
+  answer on ``~/capacity`` (every input stamp, exact capacities, the face planes of the newest
+  polytope, :class:`PolytopeFaces`); :func:`set_force_fields` - its measured-force
   fields from a :class:`~wfs_ros.core.force_analysis.ForceAnalysis`;
 * :func:`wfs_message` / :func:`status_only_message` - ``WrenchFeasibleSet``, the full polytope
   on ``~/wfs`` (built only when someone subscribes);
 * :func:`polytope_marker` / :func:`delete_marker` - ``visualization_msgs/Marker`` TRIANGLE_LIST;
-* :func:`jrf_vertex_index` / :func:`jrf_vector` - the GH JRF at the strongest vertex.
+* :func:`jrf_vector` - the GH JRF of the first direction's capacity.
 
 Every builder writes the cycle's vectors as they are: the node hands them a cycle already
 expressed in its output frame (:func:`wfs_ros.ros.frames.express`).
@@ -28,6 +29,7 @@ from __future__ import annotations
 import array
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -142,6 +144,7 @@ def status_only_capacity(
     m.status_text = str(text)
     m.tolerance_reached = math.nan
     m.compute_time = math.nan
+    m.polytope_status = Status.ITERATION_CAP.code  # no polytope: zero polytope_stamp, no face planes
     m.hand_position.x, m.hand_position.y, m.hand_position.z = _NAN3
     m.gh_jrf.x, m.gh_jrf.y, m.gh_jrf.z = _NAN3
     d = np.asarray(directions, float).reshape(-1, 3)
@@ -153,37 +156,60 @@ def status_only_capacity(
     return m
 
 
+class PolytopeFaces(NamedTuple):
+    """The newest finished polytope, as a capacity answer carries it: its input stamp, face planes
+    (``(f, 4)``, output frame of that stamp), status code and reached tolerance (N)."""
+
+    stamp_ns: int
+    planes: np.ndarray
+    status: int
+    tol_reached: float
+
+    @staticmethod
+    def of(cycle, stamp_ns: int) -> PolytopeFaces | None:
+        """Of a refined cycle (output frame); None if it has no polytope."""
+        res = cycle.result
+        if res is None or not res.ok:
+            return None
+        return PolytopeFaces(int(stamp_ns), planes(res), status_code(res.status), float(res.tol_reached))
+
+
 def capacity_message(
     cycle,
     stamp_ns: int,
     *,
     frame_id: str,
     directions,
-    jrf_direction,
+    polytope: PolytopeFaces | None = None,
     clamped: bool = False,
     note: str = "",
     force=None,
     force_text: str = "",
 ) -> WrenchCapacity:
-    """The compact answer for a computed cycle (a failed result: its status, no capacity);
-    ``force`` / ``force_text``: see :func:`set_force_fields`."""
-    res = cycle.result
-    code, text = _answer_status(res, clamped, note)
-    m = status_only_capacity(stamp_ns, res.status, text, frame_id=frame_id, directions=directions)
+    """The compact answer for a cycle's stage 1 (exact capacities; a failed stage 1: its status,
+    no capacity), with the face planes of ``polytope``; ``force`` / ``force_text``: see
+    :func:`set_force_fields`."""
+    ok = cycle.ok
+    text = str(cycle.status) + (f": {cycle.detail}" if cycle.detail else "")
+    if note:
+        text = f"{note}; {text}"
+    m = status_only_capacity(stamp_ns, cycle.status, text, frame_id=frame_id, directions=directions)
     set_force_fields(m, force, force_text)
-    m.status = code
-    m.compute_time = float(cycle.timings.get("total", res.time_s))
-    m.warm_start = bool(res.warm)
+    m.status = Status.INPUT_CLAMPED.code if (clamped and ok) else status_code(cycle.status)
+    m.compute_time = float(cycle.timings.get("stage1", math.nan))
+    m.warm_start = bool(cycle.exact.pivots > 0 or cycle.exact.backend_lps < len(cycle.exact.values))
     m.hand_position.x, m.hand_position.y, m.hand_position.z = (float(v) for v in cycle.state.hand)
-    if not res.ok:
+    if not ok:
         return m
-    m.tolerance_reached = float(res.tol_reached)
+    m.capacities_exact = bool(cycle.exact.all_exact)
     m.named_capacities = f64([cycle.named[k] for k in _NAMED])
     m.capacities = f64(cycle.capacities)
-    i = jrf_vertex_index(res, jrf_direction)
-    if 0 <= i < len(res.jrf_world):
-        m.gh_jrf.x, m.gh_jrf.y, m.gh_jrf.z = (float(v) for v in res.jrf_world[i])
-    m.face_planes = f64(planes(res))
+    m.gh_jrf.x, m.gh_jrf.y, m.gh_jrf.z = (float(v) for v in cycle.jrf_world)
+    if polytope is not None:
+        m.polytope_stamp = time_msg(polytope.stamp_ns)
+        m.polytope_status = int(polytope.status)
+        m.tolerance_reached = float(polytope.tol_reached)
+        m.face_planes = f64(polytope.planes)
     return m
 
 
@@ -235,8 +261,8 @@ def status_only_message(
 def wfs_message(
     cycle, stamp_ns: int, *, frame_id: str, model: str, options, directions, clamped: bool = False, note: str = ""
 ) -> WrenchFeasibleSet:
-    """The full answer for a computed cycle.  A failed result (empty set, solver failure, ...)
-    becomes a status-only answer with the core's status."""
+    """The full answer for a refined cycle (its polytope and its exact capacities).  A failed
+    result (empty set, solver failure, ...) becomes a status-only answer with the core's status."""
     res = cycle.result
     code, text = _answer_status(res, clamped, note)
     if not res.ok:
@@ -313,20 +339,14 @@ def delete_marker(stamp_ns: int, *, frame_id: str, ns: str = "wfs", marker_id: i
     return mk
 
 
-def jrf_vertex_index(result, direction) -> int:
-    """Index of the vertex maximising ``direction . F`` (-1 when there are no vertices)."""
-    if result.empty:
-        return -1
-    return int(np.argmax(np.asarray(result.vertices) @ np.asarray(direction, float)))
-
-
-def jrf_vector(cycle, stamp_ns: int, direction, *, frame_id: str) -> Vector3Stamped | None:
-    """GH JRF F_H/S (N, in the frame of ``cycle``) of the vertex maximising ``direction``; None if none."""
-    i = jrf_vertex_index(cycle.result, direction)
-    if i < 0 or len(cycle.result.jrf_world) <= i:
+def jrf_vector(cycle, stamp_ns: int, *, frame_id: str) -> Vector3Stamped | None:
+    """GH JRF F_H/S (N, in the frame of ``cycle``) of the tensions of the first direction's
+    capacity (``Cycle.jrf_world``); None if it has none."""
+    j = np.asarray(cycle.jrf_world, float)
+    if not np.all(np.isfinite(j)):
         return None
     v = Vector3Stamped()
     v.header.stamp = time_msg(stamp_ns)
     v.header.frame_id = frame_id
-    v.vector = _vec3(cycle.result.jrf_world[i])
+    v.vector = _vec3(j)
     return v

@@ -1,23 +1,27 @@
-"""The node's cycles: every input stamp gets exactly one answer.
+"""The node's cycles: every input stamp gets exactly one answer, its exact capacities first.
 
 The subscription callback only puts the message into a newest-only slot.  The node's spin loop
 (:func:`wfs_ros.ros.loop.spin`) runs every ready callback, then :meth:`CycleWorker.run_pending`
 on the same thread: it takes everything stored since the last cycle, answers all but the newest
-at once as superseded (no geometry), and the newest goes through the input layer
-(:mod:`.inputs`), is computed by the capacity engine and answered.  One Python thread does the
-ROS work and the computation in turn, so the two never compete for the GIL (a second thread
-made every cycle wait for it: the numba kernels and HiGHS release the GIL and had to win it
-back each time).  A failed cycle drops the warm-start state and replaces the LP backend.  With
-a ``base_frame``, each computed input first gets its thorax pose (:mod:`.frames`: fixed, or the
-newest streamed one at or before its stamp; a stale or invalid pose is answered with its status,
-not computed) and the answer is built from the cycle expressed in that frame
-(:func:`.frames.express`).  Every model and engine call happens on this thread: with
-``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
-answer is published, and only the finished result goes to the rerun sink (its own thread).
+at once as superseded (no geometry), and runs one cycle on the newest, in small steps that each
+return a record:
 
-With a hand wrench buffer (parameter ``hand_wrench_topic``), each computed answer also carries
-the analysis of the wrench nearest in time to its joint state (:mod:`.wrench`,
-:mod:`wfs_ros.core.force_analysis`), on this thread, before the answer is published.
+1. **decide** (:class:`Job`): the input layer (:mod:`.inputs`) and, with a ``base_frame``, the
+   thorax pose of the stamp (:mod:`.frames`); a rejected input or a stale or invalid pose is
+   answered with its status, not computed;
+2. **capacities** (:class:`~wfs_ros.core.engine.Cycle`, stage 1): the exact capacities along the
+   configured and the named directions and the measured hand force's direction (hand wrench
+   buffer, :mod:`.wrench`), the force analysis, and the answer on ``~/capacity`` at once, with the
+   face planes of the newest polytope finished so far (:class:`~.convert.PolytopeFaces`);
+3. **polytope** (stage 2): the warm ICHM at the same posture until it is final or a newer input
+   waits (``preempt``: the loop's ``poll`` takes the waiting inputs between LP batches), then
+   ``~/wfs``, the marker, ``gh_jrf`` and the rerun sink for the same stamp, final or cut.
+
+One Python thread does the ROS work and the computation in turn, so the two never compete for the
+GIL; the compiled LP kernels use numba's threads.  A failed cycle makes the engine recover (cold,
+new LP backends).  Every model and engine call happens on this thread: with
+``rerun_unconstrained`` the polytope without GH constraints is computed here too, after the
+answers, and only the finished result goes to the rerun sink (its own thread).
 """
 
 from __future__ import annotations
@@ -26,17 +30,19 @@ import copy
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from std_msgs.msg import Header
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
-from ..core.force_analysis import ForceAnalyzer
+from ..core.force_analysis import ForceAnalyzer, not_analysed
 from ..sinks.rerun_sink import CycleInfo
 from .convert import (
+    PolytopeFaces,
     capacity_message,
     delete_marker,
     jrf_vector,
@@ -48,7 +54,7 @@ from .convert import (
     wfs_message,
 )
 from .frames import OutputFrame, PoseBuffer, express, resolve
-from .inputs import InputPipeline, LatestSlot
+from .inputs import Decision, InputPipeline, LatestSlot
 from .params import RuntimeConfig
 from .stamps import DUPLICATE, stamp_to_ns
 from .stats import NodeStats
@@ -66,19 +72,37 @@ class Item:
     dds_ns: int = 0
 
 
-class StageTrace:
-    """Per-answer stage times for benchmarks (``stage_trace`` parameter): one row per answer,
-    wall-clock ``time.time_ns()`` values (the node clock is the system clock), saved as ``.npz``
-    by :meth:`save`.  Columns :data:`COLUMNS`; 0 where a stage did not happen (not computed)."""
+class TraceRow(NamedTuple):
+    """One answer's stage times (wall clock ``time.time_ns()``; 0 where a stage did not happen)."""
 
-    COLUMNS = ("stamp", "status", "computed", "dds", "recv", "start", "c0", "c1", "built", "published", "lps")
+    stamp: int
+    status: int
+    computed: int  # 1 when the capacities were computed
+    dds: int  # DDS reception (message info)
+    recv: int  # the subscription callback
+    start: int  # the cycle's start
+    c0: int  # stage 1 start
+    c1: int  # stage 1 end
+    built: int  # the capacity message built
+    published: int  # the capacity message published
+    lps: int  # LPs of stage 1
+    polytope_done: int  # stage 2 end (its ~/wfs message published)
+    polytope_lps: int
+    polytope_status: int  # 0 final, 1 cut by the budget, 2 cut by a newer input, -1 none
+
+
+class StageTrace:
+    """Per-answer stage times for benchmarks (``stage_trace`` parameter): one :class:`TraceRow`
+    per answer, saved as ``.npz`` by :meth:`save` (columns named by :attr:`COLUMNS`)."""
+
+    COLUMNS = TraceRow._fields
 
     def __init__(self, path: str, capacity: int = 1 << 18):
         self.path = str(path)
         self.rows = np.zeros((capacity, len(self.COLUMNS)), dtype=np.int64)
         self.n = 0
 
-    def add(self, *row: int) -> None:
+    def add(self, row: TraceRow) -> None:
         if self.n < len(self.rows):
             self.rows[self.n] = row
             self.n += 1
@@ -105,9 +129,28 @@ def stamp_of(item: Item) -> int | None:
         return None
 
 
+@dataclass
+class Job:
+    """A decided input to compute: its item, stamp, decision and output frame."""
+
+    item: Item
+    stamp: int
+    decision: Decision
+    frame: OutputFrame
+    t_in: float  # perf_counter at the decision's start
+    trace: TraceRow | None = None  # set by stage 1 when the node traces its stages
+    latency_s: float | None = None  # s from the input's callback to its capacity answer (stage 1)
+
+    @property
+    def clamped(self) -> bool:
+        return self.decision.status == Status.INPUT_CLAMPED
+
+
 class CycleWorker:
     """The cycles; ``engine`` (and ``free_engine``) are used by :meth:`run_pending` /
-    :meth:`cycle` only, on the thread that runs them."""
+    :meth:`cycle` only, on the thread that runs them.  ``poll`` (no arguments) takes the inputs
+    waiting in the subscriptions into the slot: stage 2 calls it between LP batches and gives way
+    when a new input is due."""
 
     def __init__(
         self,
@@ -125,6 +168,7 @@ class CycleWorker:
         trace: StageTrace | None = None,
         poses: PoseBuffer | None = None,
         wrenches: WrenchBuffer | None = None,
+        poll: Callable[[], Any] | None = None,
     ):
         self.engine, self.free_engine, self.rerun = engine, free_engine, rerun
         self.wrenches = wrenches  # None: the hand force analysis is off
@@ -135,11 +179,13 @@ class CycleWorker:
         self.model_name = model_name
         self.poses = poses  # the streamed thorax poses (None: fixed pose or no base frame)
         self.slot = LatestSlot()
+        self._poll = poll
         self._lock = threading.Lock()  # guards _config and latest
         self._config = config
         # (stamp_ns, Cycle in the thorax frame, its OutputFrame) of the newest good cycle: what the
         # service answers at
         self.latest: tuple[int, Any, OutputFrame] | None = None
+        self._faces: PolytopeFaces | None = None  # the newest finished polytope, for the capacity answers
         self._min_period = 1.0 / max_rate if max_rate > 0 else 0.0
         self._last_cycle = -math.inf
         self._template_cfg: RuntimeConfig | None = None
@@ -220,21 +266,26 @@ class CycleWorker:
         cfg = self.config
         self.apply_config(cfg)
         self._answer_superseded(superseded, stamp_of(latest), cfg)
-        self._process(latest, cfg)
+        job = self._decide(latest, cfg)
+        if job is None:
+            return
+        cyc = self._capacities(job, cfg)
+        if cyc is not None:
+            self._polytope(job, cyc, cfg)
 
     def apply_config(self, cfg: RuntimeConfig) -> None:
         """Between cycles."""
-        eng = self.engine
-        if cfg.options != eng.options or cfg.warm != eng.warm:
-            eng.set_options(cfg.options)
-            eng.warm = cfg.warm
+        self.engine.configure(cfg.options, warm=cfg.warm)
         if self.free_engine is not None:
-            free = cfg.options.with_(constraints="none")
-            if free != self.free_engine.options or cfg.warm != self.free_engine.warm:
-                self.free_engine.set_options(free)
-                self.free_engine.warm = cfg.warm
-        self.inputs.mapper.out_of_range = cfg.out_of_range
-        self.inputs.gate.future_tol_ns = int(round(cfg.future_tolerance_s * 1e9))
+            self.free_engine.configure(cfg.options.with_(constraints="none"), warm=cfg.warm)
+        self.inputs.configure(cfg.out_of_range, cfg.future_tolerance_s)
+
+    def _preempt(self) -> bool:
+        """Whether a newer input is due (stage 2 then gives way)."""
+        if self._poll is not None:
+            self._poll()
+        due = self.due_in()
+        return due is not None and due <= 0
 
     def _no_force_text(self) -> str:
         return "" if self.wrenches is None else "not analysed: the answer has no capacity"
@@ -252,17 +303,19 @@ class CycleWorker:
             self._template_cfg, self._template = cfg, (cap, full)
         return self._template
 
-    def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False) -> None:
+    def _status(self, stamp_ns, status, text, cfg, item, q=None, clear_marker=False, wfs_only=False) -> None:
+        """A status-only answer on ``~/capacity`` (unless ``wfs_only``) and ``~/wfs``."""
         cap_t, full_t = self._templates(cfg)
         header = Header(stamp=time_msg(stamp_ns), frame_id=cap_t.header.frame_id)
         code = status_code(status)
-        cap = copy.copy(cap_t)  # shares the template's (never modified) arrays; own header
-        cap.header, cap.status, cap.status_text = header, code, str(text)
-        self.out.capacity.publish(cap)
+        if not wfs_only:
+            cap = copy.copy(cap_t)  # shares the template's (never modified) arrays; own header
+            cap.header, cap.status, cap.status_text = header, code, str(text)
+            self.out.capacity.publish(cap)
         if self.out.wfs.get_subscription_count():
             if q is None:
                 full = copy.copy(full_t)
-                full.header, full.status, full.status_text = header, code, cap.status_text
+                full.header, full.status, full.status_text = header, code, str(text)
             else:
                 full = status_only_message(
                     stamp_ns,
@@ -276,13 +329,15 @@ class CycleWorker:
                     q=q,
                 )
             self.out.wfs.publish(full)
+        if clear_marker and self.out.marker.get_subscription_count():
+            self.out.marker.publish(delete_marker(stamp_ns, frame_id=cfg.frame_id))
+        if wfs_only:
+            return
         if self.trace is not None and item is not None:
             t = time.time_ns()
             self.trace.add(
-                stamp_ns, status_code(status), 0, item.dds_ns, item.recv_clock_ns, self._t_start, 0, 0, 0, t, 0
+                TraceRow(stamp_ns, code, 0, item.dds_ns, item.recv_clock_ns, self._t_start, 0, 0, 0, t, 0, 0, 0, -1)
             )
-        if clear_marker and self.out.marker.get_subscription_count():
-            self.out.marker.publish(delete_marker(stamp_ns, frame_id=cfg.frame_id))
         lat = time.monotonic() - item.recv_mono if item is not None else None
         self.stats.on_answer(status, computed=False, latency_s=lat)
 
@@ -299,20 +354,17 @@ class CycleWorker:
             self.log.warning(f"input {d.status}: {d.reason}", throttle_duration_sec=5.0)
         self._status(max(d.stamp_ns, 0), d.status, d.reason, cfg, item, clear_marker=clear_marker)
 
-    def _recover(self, cfg: RuntimeConfig) -> None:
-        """After a failed cycle: the next cycle starts cold, with a new LP backend (no solver
+    def _recover(self) -> None:
+        """After a failed cycle: the next cycle starts cold, with new LP backends (no solver
         state survives; a genuinely infeasible posture costs one backend construction)."""
-        from ..lp import make_backend
-
-        self.engine.reset()
-        self.engine.backend = make_backend(cfg.options.lp)
+        self.engine.recover()
         self.stats.count("cold_restart")
 
-    def _process(self, item: Item, cfg: RuntimeConfig) -> None:
-        """The newest message of a cycle: decide, compute, answer (exactly once)."""
+    # -- step 1: decide
+    def _decide(self, item: Item, cfg: RuntimeConfig) -> Job | None:
+        """The job of the cycle's newest input, or None when it was answered (or a duplicate)."""
         t_in = time.perf_counter()
         stamp = stamp_of(item) or 0
-        answered = False
         try:
             msg = item.msg
             d = self.inputs.decide(
@@ -320,143 +372,192 @@ class CycleWorker:
             )
             stamp = max(d.stamp_ns, 0)
             if not d.compute:
-                answered = d.status != DUPLICATE
                 self._not_computed(d, cfg, item, clear_marker=d.status == Status.INPUT_REJECTED)
-                return
+                return None
             if d.future:
                 self.stats.count("future_stamp")
                 self.log.warning(d.reason, throttle_duration_sec=5.0)
             pose = resolve(stamp, cfg, self.poses)
-            frame = pose.frame
-            if frame is None:  # stale or invalid thorax pose: its status, not computed
-                answered = True
+            if pose.frame is None:  # stale or invalid thorax pose: its status, not computed
                 self._status(stamp, pose.status, pose.reason, cfg, item, q=d.q, clear_marker=True)
                 self.log.warning(f"cycle {stamp}: {pose.status}: {pose.reason}", throttle_duration_sec=5.0)
-                return
-            self.engine.directions = frame.to_model(cfg.directions)
-            t_c0 = time.perf_counter()
-            w_c0 = time.time_ns()
+                return None
+            return Job(item, stamp, d, pose.frame, t_in)
+        except Exception as exc:  # noqa: BLE001 - one answer even when something unexpected happens
+            self._failed(stamp, cfg, item, exc, answered=False)
+            return None
+
+    def _failed(self, stamp: int, cfg: RuntimeConfig, item: Item, exc: Exception, answered: bool) -> None:
+        self.log.error(f"cycle {stamp}: {type(exc).__name__}: {exc}")
+        if not answered:
             try:
-                cyc = self.engine.compute(d.q)
+                text = f"{type(exc).__name__}: {exc}"
+                self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
+            except Exception:  # noqa: BLE001 - already failing: the error is logged above
+                pass
+
+    # -- step 2: the exact capacities and their answer
+    def _capacities(self, job: Job, cfg: RuntimeConfig):
+        """Stage 1 and its answer on ``~/capacity``; the Cycle (thorax frame) when it has
+        capacities, else None (answered with its status)."""
+        stamp, item, frame = job.stamp, job.item, job.frame
+        answered = False
+        try:
+            force, force_text = self._match_force(stamp, cfg, frame)
+            size = float(np.linalg.norm(force)) if force is not None else 0.0
+            extra = {"force": force} if size > 0 else None
+            t_c0, w_c0 = time.perf_counter(), time.time_ns()
+            try:
+                cyc = self.engine.capacities(job.decision.q, directions=frame.to_model(cfg.directions), extra=extra)
             except Exception as exc:  # noqa: BLE001 - solver / model fault: status, then a cold restart
-                self._recover(cfg)
+                self._recover()
                 answered = True
                 text = f"computation failed: {type(exc).__name__}: {exc}"
-                self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, q=d.q, clear_marker=True)
+                self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, q=job.decision.q, clear_marker=True)
                 self.log.error(text, throttle_duration_sec=5.0)
-                return
-            t_c1 = time.perf_counter()
-            w_c1 = time.time_ns()
-            res = cyc.result
-            problem = check_result(res) if res.ok else ""
-            if problem:  # the core claimed a polytope that is not one: never published as such
-                self._recover(cfg)
-                answered = True
-                text = f"result rejected by the node: {problem}"
-                self._status(stamp, Status.SOLVER_FAILURE, text, cfg, item, q=d.q, clear_marker=True)
-                self.log.error(f"cycle {stamp}: result rejected: {problem}", throttle_duration_sec=5.0)
-                return
-            ok = res.ok
-            if not ok:  # empty set, solver failure, degenerate
-                self._recover(cfg)
-            with self._lock:  # before the answer: a client reacting to it sees this posture
-                if ok:
+                return None
+            t_c1, w_c1 = time.perf_counter(), time.time_ns()
+            if cyc.ok and force is not None:
+                cyc.force = self._analyse(cyc, force, size, cfg)
+            elif force_text == "" and self.wrenches is not None and not cyc.ok:
+                force_text = self._no_force_text()
+            if cyc.ok:
+                with self._lock:  # before the answer: a client reacting to it sees this posture
                     self.latest = (stamp, cyc, frame)
-            clamped = d.status == Status.INPUT_CLAMPED
-            force, force_text = self._force(stamp, cfg, res, frame) if ok else (None, self._no_force_text())
-            cyc.force = force  # thorax frame; express() gives its applied force in the output frame
-            out = express(cyc, frame)  # everything the answers carry, in the output frame
+            else:
+                self._recover()
+            out = express(cyc, frame)  # everything the answer carries, in the output frame
             cap = capacity_message(
                 out,
                 stamp,
                 frame_id=cfg.frame_id,
                 directions=cfg.directions,
-                jrf_direction=cfg.jrf_direction,
-                clamped=clamped,
-                note=d.reason,
+                polytope=self._faces,
+                clamped=job.clamped,
+                note=job.decision.reason,
                 force=out.force,
                 force_text=force_text,
             )
-            full = None
-            if self.out.wfs.get_subscription_count():
-                full = wfs_message(
-                    out,
-                    stamp,
-                    frame_id=cfg.frame_id,
-                    model=self.model_name,
-                    options=cfg.options,
-                    directions=cfg.directions,
-                    clamped=clamped,
-                    note=d.reason,
-                )
-            t_m = time.perf_counter()
             w_m = time.time_ns()
             self.out.capacity.publish(cap)
             answered = True
-            if self.trace is not None:
-                self.trace.add(
-                    stamp,
-                    cap.status,
-                    1,
-                    item.dds_ns,
-                    item.recv_clock_ns,
-                    self._t_start,
-                    w_c0,
-                    w_c1,
-                    w_m,
-                    time.time_ns(),
-                    int(res.lp_count),
-                )
-            if full is not None:
-                self.out.wfs.publish(full)
-            t_p = time.perf_counter()
-            status = Status.INPUT_CLAMPED if (ok and clamped) else res.status
-            lat = time.monotonic() - item.recv_mono
-            self.stats.on_answer(status, computed=True, latency_s=lat, compute_s=cyc.timings.get("total"))
-            self._secondary(out, stamp, cfg, ok)
-            t_mk = time.perf_counter()
-            if not ok:
-                self.log.warning(f"cycle {stamp}: {res.status} {res.detail}", throttle_duration_sec=5.0)
+            w_p = time.time_ns()
+            lat = job.latency_s = time.monotonic() - item.recv_mono
+            status = Status.INPUT_CLAMPED if (cyc.ok and job.clamped) else cyc.status
+            self.stats.on_answer(status, computed=True, latency_s=lat, compute_s=cyc.timings.get("stage1"))
             st = self.stats.on_stage
-            st("input", t_c0 - t_in)
-            st("message", t_m - t_c1)
-            st("publish", t_p - t_m)
-            st("marker", t_mk - t_p)
-            st("overhead", (t_mk - t_in) - (t_c1 - t_c0))
-            self._to_sink(cyc, stamp, cfg, CycleInfo(status, d.reason, lat), frame.to_model(cfg.jrf_direction))
+            st("input", t_c0 - job.t_in)
+            st("capacities", t_c1 - t_c0)
+            st("message", time.perf_counter() - t_c1)
+            if self.trace is not None:
+                lps = int(len(cyc.exact.values))
+                job.trace = TraceRow(
+                    stamp, cap.status, 1, item.dds_ns, item.recv_clock_ns, self._t_start, w_c0, w_c1, w_m, w_p, lps,
+                    0, 0, -1,
+                )  # fmt: skip
+                if not cyc.ok:
+                    self.trace.add(job.trace)
+            if not cyc.ok:
+                self._status(stamp, cyc.status, cap.status_text, cfg, item, q=cyc.q, clear_marker=True, wfs_only=True)
+                self.log.warning(f"cycle {stamp}: {cyc.status} {cyc.detail}", throttle_duration_sec=5.0)
+                return None
+            return cyc
         except Exception as exc:  # noqa: BLE001 - one answer even when something unexpected happens
-            self.log.error(f"cycle {stamp}: {type(exc).__name__}: {exc}")
-            if not answered:
-                try:
-                    text = f"{type(exc).__name__}: {exc}"
-                    self._status(stamp, Status.INTERNAL_ERROR, text, cfg, item, clear_marker=True)
-                except Exception:  # noqa: BLE001 - already failing: the error is logged above
-                    pass
+            self._failed(stamp, cfg, item, exc, answered)
+            return None
 
-    def _force(self, stamp: int, cfg: RuntimeConfig, res, frame: OutputFrame):
-        """``(ForceAnalysis or None, reason)`` of the hand wrench matched to this cycle's joint state,
-        in the thorax frame: a wrench in the thorax frame is used as is, one in ``base_frame`` is
-        rotated by this joint state's thorax pose."""
-        if self.wrenches is None or self.analyzer is None:
+    def _match_force(self, stamp: int, cfg: RuntimeConfig, frame: OutputFrame):
+        """``(force in the thorax frame or None, reason)`` of the hand wrench matched to this
+        joint state: a wrench in the thorax frame is used as is, one in ``base_frame`` is rotated
+        by this joint state's thorax pose."""
+        if self.wrenches is None:
             return None, ""
+        frames = {cfg.thorax_frame_id or cfg.frame_id: np.eye(3)}
+        if cfg.base_frame and frame.thorax is not None:
+            frames[cfg.base_frame] = frame.thorax.R.T  # F_thorax = R^T F_base
+        match = self.wrenches.match(stamp, cfg.wrench_tolerance_s, frames, cfg.future_tolerance_s)
+        if not match.ok:
+            self.stats.count("force_not_matched")
+            return None, match.reason
+        return np.asarray(match.force, float), ""
+
+    def _analyse(self, cyc, force: np.ndarray, size: float, cfg: RuntimeConfig):
+        """The ForceAnalysis of ``force`` at the cycle's posture (exact capacity along it)."""
+        assert self.analyzer is not None
         t0 = time.perf_counter()
         try:
-            frames = {cfg.thorax_frame_id or cfg.frame_id: np.eye(3)}
-            if cfg.base_frame and frame.thorax is not None:
-                frames[cfg.base_frame] = frame.thorax.R.T  # F_thorax = R^T F_base
-            match = self.wrenches.match(stamp, cfg.wrench_tolerance_s, frames, cfg.future_tolerance_s)
-            if not match.ok:
-                self.stats.count("force_not_matched")
-                return None, match.reason
-            fa = self.analyzer.analyse(res, match.force)
+            cap = cyc.extra.get("force", math.nan) if size > 0 else math.nan
+            fa = self.analyzer.analyse_at(cyc.lp, force, cap, cfg.options)
             self.stats.count(f"force_{fa.status}")
-            return fa, ""
+            return fa
         except Exception as exc:  # noqa: BLE001 - NaN force fields with the reason, never a lost answer
             self.analyzer.reset()
             self.stats.count("force_error")
-            return None, f"force analysis failed: {type(exc).__name__}: {exc}"
+            return not_analysed("solver_failure", f"force analysis failed: {type(exc).__name__}: {exc}", force)
         finally:
             self.stats.on_stage("force", time.perf_counter() - t0)
+
+    # -- step 3: the polytope
+    def _polytope(self, job: Job, cyc, cfg: RuntimeConfig) -> None:
+        """Stage 2 and its outputs (``~/wfs``, marker, ``gh_jrf``, rerun) for the same stamp."""
+        stamp, frame = job.stamp, job.frame
+        t0 = time.perf_counter()
+        row = job.trace
+        try:
+            try:
+                res = self.engine.refine(cyc, preempt=self._preempt)
+            except Exception as exc:  # noqa: BLE001 - solver fault: status on ~/wfs, then a cold restart
+                self._recover()
+                text = f"polytope failed: {type(exc).__name__}: {exc}"
+                self._status(
+                    stamp, Status.INTERNAL_ERROR, text, cfg, job.item, q=cyc.q, clear_marker=True, wfs_only=True
+                )
+                self.log.error(text, throttle_duration_sec=5.0)
+                self._faces = None
+                return
+            problem = check_result(res) if res.ok else ""
+            if problem:  # the core claimed a polytope that is not one: never published as such
+                self._recover()
+                self._faces = None
+                text = f"result rejected by the node: {problem}"
+                self._status(
+                    stamp, Status.SOLVER_FAILURE, text, cfg, job.item, q=cyc.q, clear_marker=True, wfs_only=True
+                )
+                self.log.error(f"cycle {stamp}: result rejected: {problem}", throttle_duration_sec=5.0)
+                return
+            if not res.ok:  # empty set, solver failure, degenerate
+                self._recover()
+                self.log.warning(f"cycle {stamp}: polytope {res.status} {res.detail}", throttle_duration_sec=5.0)
+            self.stats.count(_POLYTOPE_COUNT[_cut_kind(res)])
+            self.stats.on_stage("polytope", time.perf_counter() - t0)
+            out = express(cyc, frame)
+            self._faces = PolytopeFaces.of(out, stamp)
+            if self.out.wfs.get_subscription_count():
+                self.out.wfs.publish(
+                    wfs_message(
+                        out,
+                        stamp,
+                        frame_id=cfg.frame_id,
+                        model=self.model_name,
+                        options=cfg.options,
+                        directions=cfg.directions,
+                        clamped=job.clamped,
+                        note=job.decision.reason,
+                    )
+                )
+            if row is not None and self.trace is not None:
+                done = row._replace(polytope_done=time.time_ns(), polytope_lps=int(res.lp_count))
+                self.trace.add(done._replace(polytope_status=_cut_kind(res)))
+                row = None
+            self._secondary(out, stamp, cfg, res.ok)
+            status = Status.INPUT_CLAMPED if (res.ok and job.clamped) else res.status
+            info = CycleInfo(status, job.decision.reason, job.latency_s)
+            self._to_sink(cyc, stamp, cfg, info, frame.to_model(cfg.jrf_direction))
+        except Exception as exc:  # noqa: BLE001 - the capacity answer is out; the polytope is logged
+            self.log.error(f"cycle {stamp}: polytope: {type(exc).__name__}: {exc}")
+        finally:
+            if row is not None and self.trace is not None:
+                self.trace.add(row)
 
     def _secondary(self, cyc, stamp: int, cfg: RuntimeConfig, ok: bool) -> None:
         """Marker and GH JRF: only built when someone listens."""
@@ -466,14 +567,14 @@ class CycleWorker:
                 if ok
                 else delete_marker(stamp, frame_id=cfg.frame_id)
             )
-        if ok and self.out.jrf.get_subscription_count():
-            j = jrf_vector(cyc, stamp, cfg.jrf_direction, frame_id=cfg.frame_id)
+        if self.out.jrf.get_subscription_count():
+            j = jrf_vector(cyc, stamp, frame_id=cfg.frame_id)
             if j is not None:
                 self.out.jrf.publish(j)
 
     def _to_sink(self, cyc, stamp: int, cfg: RuntimeConfig, info: CycleInfo, jrf_direction) -> None:
-        """After the answer: the optional unconstrained polytope (computed here, on the worker
-        thread), then the finished results (thorax frame) to the rerun thread (which never waits on us)."""
+        """After the answers: the optional unconstrained polytope (computed here, on this thread),
+        then the finished results (thorax frame) to the rerun thread (which never waits on us)."""
         if self.rerun is None:
             return
         free = None
@@ -494,3 +595,13 @@ class CycleWorker:
             jrf_direction=jrf_direction,
             info=info,
         )
+
+
+def _cut_kind(res) -> int:
+    """0: final (or failed), 1: cut by the time budget, 2: cut by a newer input."""
+    if not res.budget_cut:
+        return 0
+    return 2 if res.preempted else 1
+
+
+_POLYTOPE_COUNT = {0: "polytope_final", 1: "polytope_budget_cut", 2: "polytope_preempted"}

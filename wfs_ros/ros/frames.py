@@ -17,7 +17,8 @@
   frame-independent stays: plane offsets and supports (forces are free vectors), capacities (the
   engine computes them along the output directions taken into the thorax frame,
   :meth:`OutputFrame.to_model`), the named capacities (the subject's directions), muscle tensions and
-  the glenoid-frame JRF.  The measured hand force's analysis (``Cycle.force``) has its
+  the glenoid-frame JRF; the GH JRF of the first direction's capacity (``Cycle.jrf_world``) is
+  rotated.  The measured hand force's analysis (``Cycle.force``) has its
   ``applied_force`` rotated; utilization, margin and its GH quantities are frame-independent.
 """
 
@@ -72,15 +73,17 @@ def express(cyc: Cycle, frame: OutputFrame) -> Cycle:
     if T is None or T.is_identity:
         return cyc
     res, st = cyc.result, cyc.state
-    result = dataclasses.replace(
-        res,
-        vertices=T.rotate(res.vertices),
-        normals=T.rotate(res.normals),
-        jrf_world=T.rotate(res.jrf_world),
-        lp=None,  # thorax-frame LP data: not for queries in the output frame
-        backend=None,
-        bases=None,
-    )
+    result = None
+    if res is not None:
+        result = dataclasses.replace(
+            res,
+            vertices=T.rotate(res.vertices),
+            normals=T.rotate(res.normals),
+            jrf_world=T.rotate(res.jrf_world),
+            lp=None,  # thorax-frame LP data: not for queries in the output frame
+            backend=None,
+            bases=None,
+        )
     names = list(st.skeleton)
     points = T.apply(np.vstack([st.hand, st.gh_center, *(st.skeleton[k] for k in names)]))  # one product
     state = dataclasses.replace(
@@ -96,7 +99,7 @@ def express(cyc: Cycle, frame: OutputFrame) -> Cycle:
     force = cyc.force
     if force is not None:  # the measured force in the output frame; its GH quantities are frame-free
         force = dataclasses.replace(force, applied_force=T.rotate(force.applied_force))
-    return dataclasses.replace(cyc, result=result, state=state, force=force)
+    return dataclasses.replace(cyc, result=result, state=state, force=force, jrf_world=T.rotate(cyc.jrf_world))
 
 
 class PoseBuffer:

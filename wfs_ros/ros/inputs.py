@@ -95,6 +95,11 @@ class InputPipeline:
         self.mapper = mapper
         self.gate = gate
 
+    def configure(self, out_of_range: str, future_tolerance_s: float) -> None:
+        """The mapping's out-of-range policy and the gate's future tolerance (between cycles)."""
+        self.mapper.set_out_of_range(out_of_range)
+        self.gate.set_future_tolerance(future_tolerance_s)
+
     def _gate(self, stamp_ns: Any, now_ns: int) -> tuple[int, StampVerdict]:
         try:
             s = int(stamp_ns)

@@ -108,17 +108,22 @@ class JointMapper:
         coordinates: Sequence[str] = COORDINATES,
         range_slack: float = 1e-9,
     ):
-        if out_of_range not in OUT_OF_RANGE_POLICIES:
-            raise ValueError(f"out_of_range must be one of {OUT_OF_RANGE_POLICIES}, got {out_of_range!r}")
+        self.out_of_range = "clamp"
+        self.set_out_of_range(out_of_range)
         r = np.asarray(ranges, dtype=float)
         if r.shape != (len(coordinates), 2) or not np.all(np.isfinite(r)) or np.any(r[:, 0] > r[:, 1]):
             raise ValueError(f"ranges must be a finite ({len(coordinates)}, 2) array with lo <= hi")
         self.coordinates = tuple(coordinates)
         self.lo, self.hi = r[:, 0].copy(), r[:, 1].copy()
         self.joint_map = dict(joint_map) if joint_map is not None else default_joint_map(self.coordinates)
-        self.out_of_range = out_of_range
         self.slack = float(range_slack)
         self._index = {c: i for i, c in enumerate(self.coordinates)}
+
+    def set_out_of_range(self, out_of_range: str) -> None:
+        """The policy for angles outside the model's ranges (module doc)."""
+        if out_of_range not in OUT_OF_RANGE_POLICIES:
+            raise ValueError(f"out_of_range must be one of {OUT_OF_RANGE_POLICIES}, got {out_of_range!r}")
+        self.out_of_range = out_of_range
 
     def map(self, names: Any, positions: Any) -> InputResult:
         """Never raises: malformed contents become a rejection with the reason."""

@@ -112,6 +112,7 @@ class WFSNode(Node):
             poses=self.poses,
             wrenches=self.wrenches,
             trace=StageTrace(str(v["stage_trace"])) if v["stage_trace"] else None,
+            poll=self.take_inputs,
         )
         # named after the node's fully qualified name: two nodes never share a diagnostics entry
         self.diagnostics = Diagnostics(

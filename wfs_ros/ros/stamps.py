@@ -119,9 +119,8 @@ class StampGate:
     """The stamp policy of the module doc.  Call :meth:`check` in arrival order."""
 
     def __init__(self, future_tolerance_s: float = FUTURE_TOLERANCE_S, memory: int = 1 << 20, warn_interval_s=10.0):
-        if not (future_tolerance_s >= 0 and math.isfinite(future_tolerance_s)):
-            raise ValueError("future_tolerance_s must be finite and >= 0")
-        self.future_tol_ns = int(round(future_tolerance_s * 1e9))
+        self.future_tol_ns = 0
+        self.set_future_tolerance(future_tolerance_s)
         self.warn_interval_ns = int(round(float(warn_interval_s) * 1e9))
         self.duplicates = 0  # all duplicates seen
         self._dup_run = 0  # duplicates since the last accepted stamp
@@ -129,6 +128,12 @@ class StampGate:
         self.newest: int | None = None
         self._newest_future = False
         self._seen = StampMemory(capacity=memory, block=min(4096, max(1, int(memory))))
+
+    def set_future_tolerance(self, future_tolerance_s: float) -> None:
+        """How far ahead of the node's clock a stamp may be before it counts as from the future (s)."""
+        if not (future_tolerance_s >= 0 and math.isfinite(future_tolerance_s)):
+            raise ValueError("future_tolerance_s must be finite and >= 0")
+        self.future_tol_ns = int(round(future_tolerance_s * 1e9))
 
     def _remember(self, s: int) -> None:
         self._seen.add(s)

@@ -51,7 +51,7 @@ def warm_up(engines, model, model_name: str, cfg: params.RuntimeConfig, logger) 
     through the message builders): numba loads or compiles the kernels, HiGHS and the caches
     start; then the warm state is dropped, so the first input starts cold as before, without the
     one-off costs.  Returns the seconds it took."""
-    from .convert import capacity_message, wfs_message
+    from .convert import PolytopeFaces, capacity_message, wfs_message
 
     t0 = time.perf_counter()
     q = np.mean(np.asarray(model.ranges, float), axis=1)
@@ -59,13 +59,12 @@ def warm_up(engines, model, model_name: str, cfg: params.RuntimeConfig, logger) 
         if eng is None:
             continue
         try:
-            cyc = eng.compute(q)
+            cyc = eng.compute(q, extra={"force": np.ones(3)})
             if k == 0:
                 kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
-                capacity_message(cyc, 1, jrf_direction=cfg.jrf_direction, **kw)
+                capacity_message(cyc, 1, polytope=PolytopeFaces.of(cyc, 1), **kw)
                 wfs_message(cyc, 1, model=model_name, options=cfg.options, **kw)
         except Exception as exc:  # noqa: BLE001 - the first input will say what is wrong
             logger.warning(f"warm-up cycle failed: {type(exc).__name__}: {exc}")
         eng.reset()
-        eng.last = None
     return time.perf_counter() - t0

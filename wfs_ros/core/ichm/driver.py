@@ -4,6 +4,7 @@ the hull when it is stale."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy.spatial import QhullError
@@ -55,12 +56,13 @@ class _Run:
         settings: ICHMSettings,
         seeds: BasisSet | None,
         deadline: float | None = None,
+        preempt: Callable[[], bool] | None = None,
     ):
         self.t0 = time.perf_counter()
-        if deadline is None and settings.time_budget > 0:
-            deadline = self.t0 + settings.time_budget
         self.deadline = deadline  # time.perf_counter() after which no further LP batch starts
-        self.budget_cut = False  # the run stopped at the deadline with faces left open
+        self.preempt = preempt  # asked before each LP batch: True stops the run
+        self.budget_cut = False  # the run stopped at the deadline or on preempt() with faces left open
+        self.preempted = False  # ... on preempt()
         self.batches = 0  # face-LP batches solved
         self.lp_time = 0.0  # s spent in them
         self.lps_before = 0  # LPs solved before them (start, seeds)
@@ -147,11 +149,14 @@ class _Run:
                 todo, normals, offsets, start = self.certify_by_bounds(todo, normals, offsets)
                 if not len(todo):
                     return Status.OK
-            if self.deadline is not None:
+            if self.deadline is not None or self.preempt is not None:
                 if not self.batches:
                     self.lps_before = self.lps.lp_count
-                elif time.perf_counter() >= self.deadline:
+                elif self.deadline is not None and time.perf_counter() >= self.deadline:
                     self.budget_cut = True
+                    return Status.ITERATION_CAP
+                if self.preempt is not None and self.preempt():
+                    self.budget_cut = self.preempted = True
                     return Status.ITERATION_CAP
                 todo, normals, offsets, start = self.largest_gaps(todo, normals, offsets, start)
             t_lp = time.perf_counter()
@@ -170,15 +175,20 @@ class _Run:
             self.hull = self.qhull()
 
     def largest_gaps(self, todo, normals, offsets, start):
-        """The open faces whose LPs fit in the time left (at this run's cost per LP so far; at
-        least ``budget_batch`` in the first batch), those whose bound exceeds their offset most
-        first (faces without a bound first of all)."""
+        """The open faces whose LPs fit in the time left before the deadline (at this run's cost
+        per LP so far; at least ``budget_batch`` in the first batch) and, with a preempt callback,
+        in ``preempt_batch``; those whose bound exceeds their offset most first (faces without a
+        bound first of all)."""
         per_lp = LP_SECONDS
         if self.batches and self.lps.lp_count > self.lps_before:
             per_lp = self.lp_time / (self.lps.lp_count - self.lps_before)
-        assert self.deadline is not None
-        k = int((self.deadline - time.perf_counter()) / max(per_lp, 1e-7)) + 1
-        k = max(k, 1 if self.batches else self.settings.budget_batch)
+        per_lp = max(per_lp, 1e-7)
+        k = len(todo)
+        if self.deadline is not None:
+            k = int((self.deadline - time.perf_counter()) / per_lp) + 1
+            k = max(k, 1 if self.batches else self.settings.budget_batch)
+        if self.preempt is not None:
+            k = min(k, int(self.settings.preempt_batch / per_lp) + 1)
         if len(todo) <= k:
             return todo, normals, offsets, start
         gap = np.nan_to_num(self.hull.sup[todo] - offsets, nan=np.inf)
@@ -308,8 +318,10 @@ class _Run:
             )
         if self.budget_cut:
             res.budget_cut = True
+            res.preempted = self.preempted
+            why = "a newer input arrived" if self.preempted else "time budget reached"
             res.detail = (res.detail + "; " if res.detail else "") + (
-                f"time budget reached: tolerance {res.tol_reached:.3g} N of {self.settings.tol:.3g} N"
+                f"{why}: tolerance {res.tol_reached:.3g} N of {self.settings.tol:.3g} N"
             )
         return res
 
@@ -326,14 +338,16 @@ def ichm(
     settings: ICHMSettings = DEFAULT_SETTINGS,
     seeds: BasisSet | None = None,
     deadline: float | None = None,
+    preempt: Callable[[], bool] | None = None,
 ) -> WFSResult:
     """The polytope of hand forces of ``lp`` by the ICHM, cold or warm-started from ``seeds``
-    (:attr:`WFSResult.bases` of an earlier result).  ``deadline`` (a ``time.perf_counter()``
-    value) replaces ``settings.time_budget``: no LP batch but the first starts after it.
+    (:attr:`WFSResult.bases` of an earlier result).  No LP batch but the first starts after
+    ``deadline`` (a ``time.perf_counter()`` value), and none once ``preempt()`` (asked before each
+    batch) is true: the result is then cut (``budget_cut``, ITERATION_CAP, honest ``tol_reached``).
 
     Every point is a primal-feasible tension vector's force, and a face is final only on a
     rigorous upper bound of its support (a basis bound or an LP value)."""
-    run = _Run(lp, backend, settings, seeds, deadline)
+    run = _Run(lp, backend, settings, seeds, deadline, preempt)
     try:
         try:
             run.start()

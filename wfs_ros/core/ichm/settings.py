@@ -23,21 +23,21 @@ class ICHMSettings:
     max_lost: float = 0.1  # warm start keeps the previous triangulation unless more vertices are lost
     max_pivots: int = 500  # per compiled LP; beyond it the LP goes to the backend
     max_rebuilds: int = 3  # qhull rebuilds when a known point lies beyond a face
-    # s: wall-clock budget of one run, counted from its start (0: none).  Once spent, the run
-    # stops with the inner polytope found so far (an iteration-cap result whose tol_reached is
-    # the largest rigorous gap bound); LPs then go in batches that fit in the time left, largest
-    # bound gap first, and a first batch of at least budget_batch LPs always runs, so warm
+    # a run with a deadline (ichm(..., deadline)) puts its LPs in batches that fit in the time
+    # left, largest bound gap first; its first batch has at least budget_batch LPs, so warm
     # cycles keep refining
-    time_budget: float = 0.0
     budget_batch: int = 24
+    # s: with a preempt callback (ichm(..., preempt)), no batch is planned longer than this, so
+    # the run gives way within about this long after preempt() turns true
+    preempt_batch: float = 0.4e-3
 
     def __post_init__(self):
         if not self.tol > 0:
             raise ValueError("tol must be positive (N)")
         if self.max_lps < 1 or self.max_pivots < 1:
             raise ValueError("max_lps and max_pivots must be at least 1")
-        if not (self.time_budget >= 0.0 and np.isfinite(self.time_budget)):
-            raise ValueError("time_budget must be a finite number of seconds >= 0 (0: no budget)")
+        if not (self.preempt_batch > 0.0 and np.isfinite(self.preempt_batch)):
+            raise ValueError("preempt_batch must be a finite number of seconds > 0")
         if self.budget_batch < 1:
             raise ValueError("budget_batch must be at least 1")
         if not 1 <= self.seed_bases_per_vertex <= self.bases_per_vertex:

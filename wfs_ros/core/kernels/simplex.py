@@ -203,6 +203,165 @@ def dual_bound(sf, duals, cost, reduced):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _place(sf, basic, upper, scratch):  # pragma: no cover - compiled
+    """``scratch.position`` of the basis and every non-basic value of ``scratch.z`` at its bound
+    (a non-basic row activity at its finite upper bound)."""
+    z, position, z_lo, z_hi = scratch.z, scratch.position, sf.z_lo, sf.z_hi
+    r, m = sf.rows.shape
+    for j in range(m + r):
+        position[j] = -1
+    for i in range(r):
+        position[basic[i]] = i
+    for j in range(m + r):
+        if position[j] < 0:
+            if j >= m:
+                z[j] = z_hi[j]
+                upper[j] = True
+            else:
+                z[j] = z_hi[j] if upper[j] else z_lo[j]
+
+
+@njit(cache=True, nogil=True)
+def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no cover - compiled
+    """Primal phase 1 from a basis whose point violates bounds: pivots that reduce the sum of
+    the basic variables' bound violations (each infeasible variable leaves at the bound it
+    reaches) until the point is feasible.  ``basic`` and ``upper`` are updated in place and
+    ``scratch.inverse`` holds the final basis' inverse.  Returns ``(status, pivots)``: OPTIMAL
+    once feasible, else BAD_START (no improving pivot: infeasible, or numerical trouble),
+    SINGULAR or ITERATION_LIMIT."""
+    rows, z_lo, z_hi = sf.rows, sf.z_lo, sf.z_hi
+    z, position, inverse = scratch.z, scratch.position, scratch.inverse
+    duals, column = scratch.duals, scratch.column
+    r, m = rows.shape
+    nz = m + r
+    _place(sf, basic, upper, scratch)
+    if not _factor(rows, basic, inverse, scratch.factor):
+        return SINGULAR, 0
+    _basic_values(rows, basic, position, z, inverse, scratch.rhs)
+    d = np.zeros(r)
+    since_factor = 0
+    degenerate = 0
+    it = 0
+    while it < max_pivots:
+        infeasible = False
+        for i in range(r):
+            b = basic[i]
+            if z[b] < z_lo[b] - feas_tol:
+                d[i] = 1.0
+                infeasible = True
+            elif z[b] > z_hi[b] + feas_tol:
+                d[i] = -1.0
+                infeasible = True
+            else:
+                d[i] = 0.0
+        if not infeasible:
+            return OPTIMAL, it
+        for k in range(r):  # y = d^T B^-1
+            acc = 0.0
+            for i in range(r):
+                acc += d[i] * inverse[i, k]
+            duals[k] = acc
+        enter = -1
+        best = 0.0
+        bland = degenerate >= BLAND_AFTER
+        for j in range(nz):
+            if position[j] >= 0 or z_lo[j] == z_hi[j]:
+                continue
+            if j < m:
+                acc = 0.0
+                for k in range(r):
+                    acc -= duals[k] * rows[k, j]
+            else:
+                acc = duals[j - m]
+            score = -acc if upper[j] else acc
+            if score > 1e-11:
+                if bland:
+                    enter = j
+                    break
+                if score > best:
+                    best, enter = score, j
+        if enter < 0:
+            return BAD_START, it
+        sigma = -1.0 if upper[enter] else 1.0
+        wmax = 0.0
+        for i in range(r):
+            if enter < m:
+                acc = 0.0
+                for k in range(r):
+                    acc += inverse[i, k] * rows[k, enter]
+            else:
+                acc = -inverse[i, enter - m]
+            column[i] = acc
+            if abs(acc) > wmax:
+                wmax = abs(acc)
+        ptol = 1e-9 * wmax
+        theta = np.inf
+        if np.isfinite(z_lo[enter]) and np.isfinite(z_hi[enter]):
+            theta = z_hi[enter] - z_lo[enter]
+        leave = -1
+        leave_up = False
+        lw = 0.0
+        for i in range(r):
+            delta = -sigma * column[i]
+            b = basic[i]
+            th = np.inf
+            hit_up = False
+            if d[i] > 0.0:  # below its lower bound: limited only when it rises to it
+                if delta > ptol:
+                    th = (z_lo[b] - z[b]) / delta
+            elif d[i] < 0.0:  # above its upper bound: limited when it falls to it
+                if delta < -ptol:
+                    th = (z[b] - z_hi[b]) / (-delta)
+                    hit_up = True
+            elif delta < -ptol and np.isfinite(z_lo[b]):
+                th = (z[b] - z_lo[b]) / (-delta)
+            elif delta > ptol and np.isfinite(z_hi[b]):
+                th = (z_hi[b] - z[b]) / delta
+                hit_up = True
+            if not np.isfinite(th):
+                continue
+            if th < 0.0:
+                th = 0.0
+            if th < theta - 1e-12 or (th <= theta + 1e-12 and leave >= 0 and abs(delta) > lw):
+                theta, leave, leave_up, lw = th, i, hit_up, abs(delta)
+        if not np.isfinite(theta):
+            return BAD_START, it
+        degenerate = degenerate + 1 if theta <= 1e-12 else 0
+        for i in range(r):
+            z[basic[i]] -= sigma * theta * column[i]
+        if leave < 0:
+            upper[enter] = not upper[enter]
+            z[enter] = z_hi[enter] if upper[enter] else z_lo[enter]
+            it += 1
+            continue
+        z[enter] += sigma * theta
+        b = basic[leave]
+        z[b] = z_hi[b] if leave_up else z_lo[b]
+        upper[b] = leave_up
+        position[b] = -1
+        basic[leave] = enter
+        position[enter] = leave
+        upper[enter] = False
+        since_factor += 1
+        if since_factor >= REFACTOR_EVERY:
+            if not _factor(rows, basic, inverse, scratch.factor):
+                return SINGULAR, it + 1
+            _basic_values(rows, basic, position, z, inverse, scratch.rhs)
+            since_factor = 0
+        else:
+            piv = column[leave]
+            for k in range(r):
+                inverse[leave, k] /= piv
+            for i in range(r):
+                if i != leave and column[i] != 0.0:
+                    f = column[i]
+                    for k in range(r):
+                        inverse[i, k] -= f * inverse[leave, k]
+        it += 1
+    return ITERATION_LIMIT, it
+
+
+@njit(cache=True, nogil=True)
 def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratch):  # pragma: no cover
     """Primal simplex maximising ``cost . t`` from the basis (``basic``, ``upper``), both updated
     in place.  ``have_inverse``: ``scratch.inverse`` already holds the start basis' inverse (else
@@ -213,17 +372,7 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
     duals, column = scratch.duals, scratch.column
     r, m = rows.shape
     nz = m + r
-    for j in range(nz):
-        position[j] = -1
-    for i in range(r):
-        position[basic[i]] = i
-    for j in range(nz):
-        if position[j] < 0:
-            if j >= m:
-                z[j] = z_hi[j]  # a non-basic row activity sits at its finite (upper) bound
-                upper[j] = True
-            else:
-                z[j] = z_hi[j] if upper[j] else z_lo[j]
+    _place(sf, basic, upper, scratch)
     if not have_inverse and not _factor(rows, basic, inverse, scratch.factor):
         return SINGULAR, np.inf, 0
     _basic_values(rows, basic, position, z, inverse, scratch.rhs)
