@@ -143,9 +143,6 @@ class Hull:
     def faces(self) -> np.ndarray:
         return np.flatnonzero(self.alive[: self.nf])
 
-    def vertex_ids(self) -> np.ndarray:
-        return np.unique(self.F[self.faces()])
-
     # -- updates -----------------------------------------------------------------------------
     def _grow(self, need: int) -> None:
         cap = len(self.F)

@@ -265,8 +265,6 @@ PARAMETERS: tuple[Param, ...] = (
     ),
 )
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMETERS}
-#: parameters that may change while the node runs
-RUNTIME_PARAMETERS = tuple(p.name for p in PARAMETERS if not p.read_only)
 
 
 @dataclass(frozen=True)
