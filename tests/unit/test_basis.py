@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from wfs_ros.core import WFSOptions, build_lp
 from wfs_ros.core.basis import BasisSet, basis_from_status, dual_tables, seed_points, support_bounds
-from wfs_ros.core.kernels.simplex import OPTIMAL, solve_batch
+from wfs_ros.core.kernels.simplex import SimplexStatus, solve_batch
+from wfs_ros.core.problem import WFSOptions, build_lp
 from wfs_ros.core.standard_form import standard_form
 from wfs_ros.lp import make_backend
 
@@ -89,7 +89,7 @@ def test_bound_of_an_optimal_basis_is_the_exact_support(arm, mode):
         sf, N, np.tile(b.basic, (P, 1)), np.tile(b.upper[: lp.m], (P, 1)), 500, 1e-7 * sf.scale,
         np.zeros((P, r, r)), np.zeros(P, bool),
     )  # fmt: skip
-    assert np.all(status == OPTIMAL)
+    assert np.all(status == SimplexStatus.OPTIMAL)
     tables = dual_tables(sf, Y)
     bounds = support_bounds(sf, tables, N)
     exact = np.array([_exact_support(lp, n) for n in N])

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from wfs_ros.conventions import PAPER_POSTURES_DEG
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.basis import basis_from_status
 from wfs_ros.core.exact import support_lp
-from wfs_ros.core.kernels.simplex import BAD_START, ITERATION_LIMIT, OPTIMAL, SINGULAR, solve_batch
+from wfs_ros.core.kernels.simplex import SimplexStatus, solve_batch
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 from wfs_ros.core.standard_form import standard_form
 from wfs_ros.lp import make_backend
 
@@ -60,7 +61,7 @@ def test_pivots_reach_the_exact_optimum_from_a_far_basis(model, posture, mode):
     b = _vertex_basis(lp, [1.0, 0.0, 0.0])
     N = _dirs(40, 3)
     T, B, U, Y, bound, status, piv = _run(lp, N, b.basic, b.upper)
-    assert np.all(status == OPTIMAL), status
+    assert np.all(status == SimplexStatus.OPTIMAL), status
     assert piv.max() > 0  # it did pivot: +x's basis is not optimal for random directions
     scale = max(1.0, float(lp.ub.max()))
     for n, t, ub, Yp in zip(N, T, bound, Y):
@@ -80,7 +81,7 @@ def test_bound_is_rigorous_when_stopped_early(model):
     b = _vertex_basis(lp, [0.0, 0.0, 1.0])
     N = _dirs(30, 5)
     T, B, U, Y, bound, status, piv = _run(lp, N, b.basic, b.upper, max_iter=1)
-    assert np.sum(status == ITERATION_LIMIT) >= 10
+    assert np.sum(status == SimplexStatus.ITERATION_LIMIT) >= 10
     for n, ub, t in zip(N, bound, T):
         exact, _ = support_lp(lp, n)
         assert ub >= exact - 1e-6 * max(1.0, float(lp.ub.max()))
@@ -96,9 +97,9 @@ def test_a_basis_infeasible_for_the_posture_is_refused(model):
     for c in _dirs(20, 7):
         b = _vertex_basis(lp_a, c)
         _, _, _, _, bound, status, _ = _run(lp_b, c[None], b.basic, b.upper)
-        if status[0] != OPTIMAL:
+        if status[0] != SimplexStatus.OPTIMAL:
             bad += 1
-            assert status[0] in (BAD_START, SINGULAR)
+            assert status[0] in (SimplexStatus.BAD_START, SimplexStatus.SINGULAR)
         else:  # if it is feasible after all, its answer must be the exact one
             exact, _ = support_lp(lp_b, c)
             assert bound[0] == pytest.approx(exact, abs=1e-6 * max(1.0, float(lp_b.ub.max())))

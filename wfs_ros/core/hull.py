@@ -22,8 +22,9 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from .kernels.hull import (
-    FAILED,
-    FULL,
+    HullArrays,
+    InsertCode,
+    InsertScratch,
     face_planes,
     faces_away,
     flip_reflex,
@@ -180,26 +181,18 @@ class Hull:
             code, nf, k, c = insert_points(
                 P,
                 ids[done:],
-                self.F,
-                self.NB,
-                self.N,
-                self.d,
-                self.alive,
-                self.final,
-                self.sup,
+                starts[done:],
+                HullArrays(self.F, self.NB, self.N, self.d, self.alive, self.final, self.sup),
                 self.nf,
                 eps,
-                self._mark,
-                self._nxt,
-                self._prv,
-                starts[done:],
+                InsertScratch(self._mark, self._nxt, self._prv),
             )
             self.nf = nf
             done += k
             count += c
-            if code == FAILED:
+            if code == InsertCode.FAILED:
                 return False, count
-            if code == FULL:
+            if code == InsertCode.FULL:
                 self._grow(2 * len(self.F))
         return True, count
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from ...lp.base import INFEASIBLE, LPBackend
 from ..basis import BasisSet, basis_from_status, dual_tables, seed_points
-from ..kernels.simplex import OPTIMAL, solve_batch
+from ..kernels.simplex import SimplexStatus, solve_batch
 from ..problem import LPData
 from ..standard_form import StandardForm
 from .store import BasisStore
@@ -76,7 +76,7 @@ class LPDispatch:
         )
         self.pivot_count += int(piv.sum())
         self.lp_count += len(N)
-        ok = st == OPTIMAL
+        ok = st == SimplexStatus.OPTIMAL
         if ok.any():  # the point must satisfy the rows, not only the basis' factorisation
             res = 1e-9 * sf.scale
             if sf.n_eq:

@@ -12,7 +12,7 @@ from ...conventions import Status
 from ...lp.base import LPBackend
 from ..basis import BasisSet
 from ..hull import Hull
-from ..kernels.bounds import face_bounds
+from ..kernels.bounds import FaceBoundsQuery, face_bounds
 from ..kernels.points import incidence
 from ..problem import LPData
 from ..result import WFSResult
@@ -204,14 +204,16 @@ class _Run:
             inc_ptr, inc_faces = incidence(S, hull.alive, hull.nf, points.n)
             bound, best = face_bounds(
                 self.sf,
-                self.bases.tables,
-                S,
-                new,
-                normals[fresh],
-                offsets[fresh] + tol,
-                points.vertex_bases[: points.n],
-                inc_ptr,
-                inc_faces,
+                FaceBoundsQuery(
+                    faces=new,
+                    normals=normals[fresh],
+                    thresholds=offsets[fresh] + tol,
+                    triangles=S,
+                    inc_ptr=inc_ptr,
+                    inc_faces=inc_faces,
+                    tables=self.bases.tables,
+                    vertex_bases=points.vertex_bases[: points.n],
+                ),
                 self.settings.ring_bounds,
                 self.warm,
             )

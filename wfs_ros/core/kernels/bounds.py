@@ -15,8 +15,24 @@ before clipping, ``(A_F^T - A^T Y)_j n``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
+
+
+class FaceBoundsQuery(NamedTuple):
+    """What :func:`face_bounds` bounds (rows ``p`` of ``faces``, ``normals``, ``thresholds``), with
+    the hull around those faces and the bases of its vertices."""
+
+    faces: np.ndarray  # (R,) int64 face ids into ``triangles``
+    normals: np.ndarray  # (R, 3) outward unit normals
+    thresholds: np.ndarray  # (R,) a bound at most this settles the face
+    triangles: np.ndarray  # (f, 3) int64 vertex ids of the hull's faces
+    inc_ptr: np.ndarray  # (V + 1,) int64: the faces of vertex v are inc_faces[inc_ptr[v]:inc_ptr[v + 1]]
+    inc_faces: np.ndarray  # int64 face ids
+    tables: np.ndarray  # (K, r + m, 3) dual tables
+    vertex_bases: np.ndarray  # (V, S) int64: per vertex, indices into ``tables``, -1 after the last
 
 
 @njit(cache=True, nogil=True)
@@ -258,9 +274,13 @@ def seed_points(sf, basic, upper, directions, box_eps, residual_tol, gap_tol):  
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _vertex_bound(sf, tables, vertex_bases, v, nx, ny, nz, u, arg, thr, first_fit, duals, reduced):  # pragma: no cover
-    """The smaller of (``u``, basis ``arg``) and the bounds of vertex ``v``'s bases (stopping at
-    the first within ``thr`` if ``first_fit``)."""
+def _vertex_bound(sf, query, v, n, u, arg, thr, first_fit, scratch):  # pragma: no cover - compiled
+    """The smaller of (``u``, basis ``arg``) and the bounds along ``n = (nx, ny, nz)`` of vertex
+    ``v``'s bases (``query``: :class:`FaceBoundsQuery`; stopping at the first within ``thr`` if
+    ``first_fit``); ``scratch``: ``(duals, reduced)`` of :func:`basis_bound`."""
+    tables, vertex_bases = query.tables, query.vertex_bases
+    nx, ny, nz = n
+    duals, reduced = scratch
     for s in range(vertex_bases.shape[1]):
         k = vertex_bases[v, s]
         if k < 0:
@@ -274,30 +294,28 @@ def _vertex_bound(sf, tables, vertex_bases, v, nx, ny, nz, u, arg, thr, first_fi
 
 
 @njit(cache=True, nogil=True)
-def face_bounds(
-    sf, tables, triangles, faces, normals, thresholds, vertex_bases, inc_ptr, inc_faces, ring, first_fit
-):  # pragma: no cover - compiled
-    """Per face ``faces[p]`` of the hull ``triangles`` (outward unit normal ``normals[p]``): the
-    smallest bound of its support over its vertices' bases and, if that does not reach
-    ``thresholds[p]`` and ``ring``, over the bases of the vertices of its incident faces (CSR
-    ``inc_ptr``/``inc_faces`` per vertex); and the basis giving it (-1 if none).  With
-    ``first_fit`` the first bound within the threshold is taken (fewer evaluations, a looser but
-    still rigorous bound)."""
+def face_bounds(sf, query, ring, first_fit):  # pragma: no cover - compiled
+    """Per face ``query.faces[p]`` (:class:`FaceBoundsQuery`; outward unit normal
+    ``query.normals[p]``): the smallest bound of its support over its vertices' bases and, if that
+    does not reach ``query.thresholds[p]`` and ``ring``, over the bases of the vertices of its
+    incident faces; and the basis giving it (-1 if none).  With ``first_fit`` the first bound
+    within the threshold is taken (fewer evaluations, a looser but still rigorous bound)."""
+    faces, normals, thresholds = query.faces, query.normals, query.thresholds
+    triangles, inc_ptr, inc_faces = query.triangles, query.inc_ptr, query.inc_faces
     R = faces.shape[0]
-    duals = np.empty(sf.rows.shape[0])
-    reduced = np.empty(sf.t_lo.shape[0])
+    scratch = (np.empty(sf.rows.shape[0]), np.empty(sf.t_lo.shape[0]))
     out = np.full(R, np.inf)
     best = np.full(R, -1, np.int64)
-    stamp = np.full(vertex_bases.shape[0], -1, np.int64)
+    stamp = np.full(query.vertex_bases.shape[0], -1, np.int64)
     for p in range(R):
         f = faces[p]
-        nx, ny, nz = normals[p, 0], normals[p, 1], normals[p, 2]
+        n = (normals[p, 0], normals[p, 1], normals[p, 2])
         thr = thresholds[p]
         u, arg = np.inf, -1
         for a in range(3):
             v = triangles[f, a]
             stamp[v] = p
-            u, arg = _vertex_bound(sf, tables, vertex_bases, v, nx, ny, nz, u, arg, thr, first_fit, duals, reduced)
+            u, arg = _vertex_bound(sf, query, v, n, u, arg, thr, first_fit, scratch)
             if first_fit and u <= thr:
                 break
         if ring and u > thr:
@@ -310,9 +328,7 @@ def face_bounds(
                         if stamp[v] == p:
                             continue
                         stamp[v] = p
-                        u, arg = _vertex_bound(
-                            sf, tables, vertex_bases, v, nx, ny, nz, u, arg, thr, False, duals, reduced
-                        )
+                        u, arg = _vertex_bound(sf, query, v, n, u, arg, thr, False, scratch)
                 if u <= thr:
                     break
         out[p] = u

@@ -4,15 +4,53 @@ and beneath-beyond insertion.
 Hull arrays: ``F`` (faces as vertex-id triples, counter-clockwise seen from outside), ``NB``
 (``NB[f, i]`` is the face across the edge ``F[f, i] -> F[f, (i + 1) % 3]``), ``N``/``d`` (outward
 unit normals and offsets), ``alive``, ``final`` and ``sup`` (per face: live, certified, support
-bound); ``P`` holds the points the vertex ids index.
+bound); ``P`` holds the points the vertex ids index.  The insertion kernels take them bundled as
+:class:`HullArrays`, with their work arrays as :class:`InsertScratch`.
 """
 
 from __future__ import annotations
 
+from enum import IntEnum
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-INSIDE, INSERTED, FAILED, FULL = 0, 1, -1, -2
+
+class InsertCode(IntEnum):
+    """Outcome of inserting points (:func:`insert_points`)."""
+
+    INSIDE = 0  # the point is inside the hull: nothing changed
+    INSERTED = 1  # the point became a vertex (or, for a batch: every point was processed)
+    FAILED = -1  # the update was not clean: rebuild the hull
+    FULL = -2  # the face table is full: grow it and insert the remaining points
+
+
+# the same codes as plain ints for the compiled code
+_INSIDE = int(InsertCode.INSIDE)
+_INSERTED = int(InsertCode.INSERTED)
+_FAILED = int(InsertCode.FAILED)
+_FULL = int(InsertCode.FULL)
+
+
+class HullArrays(NamedTuple):
+    """The face arrays of a hull (see the module doc), updated in place by the kernels."""
+
+    F: np.ndarray  # (cap, 3) int64 vertex ids
+    NB: np.ndarray  # (cap, 3) int64 neighbour faces
+    N: np.ndarray  # (cap, 3) outward unit normals
+    d: np.ndarray  # (cap,) offsets
+    alive: np.ndarray  # (cap,) bool
+    final: np.ndarray  # (cap,) bool
+    sup: np.ndarray  # (cap,) support bounds
+
+
+class InsertScratch(NamedTuple):
+    """Work arrays of :func:`insert_points` (``nxt`` and ``prv`` are all -1 between calls)."""
+
+    mark: np.ndarray  # (>= cap,) int64: per face, the id of the last point that saw it
+    nxt: np.ndarray  # (> max point id,) int64: per vertex, the horizon edge starting there
+    prv: np.ndarray  # (> max point id,) int64: per vertex, the horizon edge ending there
 
 
 @njit(cache=True, nogil=True)
@@ -165,27 +203,30 @@ def flip_reflex(F, NB, N, d, nf, P, eps, max_flips):  # pragma: no cover - compi
 
 
 @njit(cache=True, nogil=True)
-def insert_points(P, ids, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv, starts):  # pragma: no cover
-    """Inserts P[ids] in order until done, a failure or a full face table.  Returns
-    (last code, face count, points processed, points that became vertices)."""
+def insert_points(P, ids, starts, h, nf, eps, scratch):  # pragma: no cover - compiled
+    """Inserts P[ids] in order into the hull ``h`` (:class:`HullArrays`, ``nf`` faces used) until
+    done, a failure or a full face table; ``starts[i]``: a face point ``ids[i]`` is expected to
+    see, or -1.  Returns (last code, face count, points processed, points that became vertices)."""
     count = 0
-    vis = np.empty(F.shape[0], np.int64)
+    vis = np.empty(h.F.shape[0], np.int64)
     for i in range(ids.shape[0]):
-        code, nf2 = _insert_point(P, ids[i], F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv, starts[i], vis)
-        if code == FULL:
-            return FULL, nf, i, count
-        if code == FAILED:
-            return FAILED, nf, i + 1, count
-        if code == INSERTED:
+        code, nf2 = _insert_point(P, ids[i], starts[i], h, nf, eps, scratch, vis)
+        if code == _FULL:
+            return _FULL, nf, i, count
+        if code == _FAILED:
+            return _FAILED, nf, i + 1, count
+        if code == _INSERTED:
             count += 1
         nf = nf2
-    return INSERTED, nf, ids.shape[0], count
+    return _INSERTED, nf, ids.shape[0], count
 
 
 @njit(cache=True, nogil=True)
-def _insert_point(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, prv, start, vis):  # pragma: no cover
+def _insert_point(P, pid, start, h, nf, eps, scratch, vis):  # pragma: no cover - compiled
     """Beneath-beyond insertion of point pid.  The faces it sees are found by a walk over
     neighbours from ``start`` when that face sees it, else by a scan.  Returns (code, face count)."""
+    F, NB, N, d, alive, final, sup = h.F, h.NB, h.N, h.d, h.alive, h.final, h.sup
+    mark, nxt, prv = scratch.mark, scratch.nxt, scratch.prv
     px, py, pz = P[pid, 0], P[pid, 1], P[pid, 2]
     count = 0
     if start >= 0 and alive[start] and N[start, 0] * px + N[start, 1] * py + N[start, 2] * pz - d[start] > eps:
@@ -209,7 +250,7 @@ def _insert_point(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, pr
                 vis[count] = f
                 count += 1
     if count == 0:
-        return INSIDE, nf
+        return _INSIDE, nf
     # horizon: edges of visible faces whose neighbour is not visible
     H = 0
     for q in range(count):
@@ -221,7 +262,7 @@ def _insert_point(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, pr
     if nf + H > F.shape[0]:
         for q in range(count):
             mark[vis[q]] = -1
-        return FULL, nf
+        return _FULL, nf
     ha = np.empty(H, np.int64)
     hb = np.empty(H, np.int64)
     hg = np.empty(H, np.int64)
@@ -296,5 +337,5 @@ def _insert_point(P, pid, F, NB, N, d, alive, final, sup, nf, eps, mark, nxt, pr
         nxt[ha[k]] = -1
         prv[hb[k]] = -1
     if not ok:
-        return FAILED, nf
-    return INSERTED, nf + H
+        return _FAILED, nf
+    return _INSERTED, nf + H

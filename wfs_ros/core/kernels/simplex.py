@@ -9,21 +9,35 @@ compiled call (standard form: :mod:`wfs_ros.core.standard_form`).
 For every LP it returns the primal point, the final basis and a weak-duality upper bound on the
 support from the final duals (inequality duals clipped to >= 0): the bound is rigorous even when
 the solve stopped early.  A status says whether the point and basis can be trusted
-(:data:`OPTIMAL`) or the LP has to go to a general solver.
+(``SimplexStatus.OPTIMAL``) or the LP has to go to a general solver.
 """
 
 from __future__ import annotations
 
+from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-OPTIMAL = 0
-ITERATION_LIMIT = 1
-UNBOUNDED = 2
-SINGULAR = 3
-BAD_START = 4
+
+class SimplexStatus(IntEnum):
+    """Status of one LP of :func:`solve_batch` (its ``status`` array holds these values)."""
+
+    OPTIMAL = 0
+    ITERATION_LIMIT = 1
+    UNBOUNDED = 2
+    SINGULAR = 3
+    BAD_START = 4
+
+
+# the same codes as plain ints for the compiled code
+_OPTIMAL = int(SimplexStatus.OPTIMAL)
+_ITERATION_LIMIT = int(SimplexStatus.ITERATION_LIMIT)
+_UNBOUNDED = int(SimplexStatus.UNBOUNDED)
+_SINGULAR = int(SimplexStatus.SINGULAR)
+_BAD_START = int(SimplexStatus.BAD_START)
+
 
 REFACTOR_EVERY = 20
 BLAND_AFTER = 30  # consecutive degenerate pivots before switching to Bland's rule
@@ -225,12 +239,12 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
             else:
                 z[j] = z_hi[j] if upper[j] else z_lo[j]
     if not have_inverse and not _factor(rows, basic, inverse, scratch.factor):
-        return SINGULAR, np.inf, 0
+        return _SINGULAR, np.inf, 0
     _basic_values(rows, basic, position, z, inverse, scratch.rhs)
     for i in range(r):
         b = basic[i]
         if z[b] < z_lo[b] - feas_tol or z[b] > z_hi[b] + feas_tol:
-            return BAD_START, np.inf, 0
+            return _BAD_START, np.inf, 0
     cmax = 0.0
     for j in range(m):
         if abs(cost[j]) > cmax:
@@ -238,7 +252,7 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
     opt_tol = 1e-10 * cmax + 1e-14
     since_factor = 0
     degenerate = 0
-    status = ITERATION_LIMIT
+    status = _ITERATION_LIMIT
     it = 0
     while it < max_pivots:
         _row_duals(inverse, basic, cost, m, duals)
@@ -263,7 +277,7 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
                 if score > best:
                     best, enter = score, j
         if enter < 0:
-            status = OPTIMAL
+            status = _OPTIMAL
             break
         sigma = -1.0 if upper[enter] else 1.0
         # column = B^-1 a_enter
@@ -302,7 +316,7 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
             if th < theta - 1e-12 or (th <= theta + 1e-12 and leave >= 0 and abs(delta) > lw):
                 theta, leave, leave_up, lw = th, i, hit_up, abs(delta)
         if not np.isfinite(theta):
-            status = UNBOUNDED
+            status = _UNBOUNDED
             break
         degenerate = degenerate + 1 if theta <= 1e-12 else 0
         for i in range(r):
@@ -323,7 +337,7 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
         since_factor += 1
         if since_factor >= REFACTOR_EVERY:
             if not _factor(rows, basic, inverse, scratch.factor):
-                return SINGULAR, np.inf, it + 1
+                return _SINGULAR, np.inf, it + 1
             _basic_values(rows, basic, position, z, inverse, scratch.rhs)
             since_factor = 0
         else:
@@ -336,14 +350,14 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
                     for k in range(r):
                         inverse[i, k] -= f * inverse[leave, k]
         it += 1
-    if status == OPTIMAL and since_factor:
+    if status == _OPTIMAL and since_factor:
         _basic_values(rows, basic, position, z, inverse, scratch.rhs)  # primal values afresh
     _row_duals(inverse, basic, cost, m, duals)
     bound = dual_bound(sf, duals, cost, scratch.reduced)
     for i in range(r):
         b = basic[i]
         if z[b] < z_lo[b] - feas_tol or z[b] > z_hi[b] + feas_tol:
-            return SINGULAR, bound, it
+            return _SINGULAR, bound, it
     return status, bound, it
 
 
@@ -403,7 +417,7 @@ def solve_batch(
                 v = t_hi[j]
             tensions[p, j] = v
             upper_out[p, j] = upper[j] and scratch.position[j] < 0
-        if st == OPTIMAL:  # inverse is the final basis' inverse
+        if st == _OPTIMAL:  # inverse is the final basis' inverse
             for k in range(r):
                 for i in range(r):
                     b = basic[p, i]
