@@ -62,7 +62,7 @@ except ModuleNotFoundError:
 
 from wfs_ros.conventions import COORDINATES
 from wfs_ros.core.certify import check_result
-from wfs_ros.lp.base import FAILED, INFEASIBLE, LPBackend, LPSolution
+from wfs_ros.lp.base import LPBackend, LPSolution, LPStatus
 from wfs_ros.ros.convert import GEOMETRY_CODES
 from wfs_ros.ros.dds import loopback_env
 
@@ -210,9 +210,9 @@ class FaultyBackend(LPBackend):
         if self.calls <= self.after:
             return sol
         if self.mode == "failed":
-            return LPSolution(FAILED, detail="injected numerical failure")
+            return LPSolution(LPStatus.FAILED, detail="injected numerical failure")
         if self.mode == "infeasible":
-            return LPSolution(INFEASIBLE, detail="injected infeasibility")
+            return LPSolution(LPStatus.INFEASIBLE, detail="injected infeasibility")
         if self.mode == "raise":
             raise FloatingPointError("injected floating point fault")
         if self.mode == "garbage":

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from wfs_ros.conventions import NAMED_DIRECTIONS
-from wfs_ros.core import WFSOptions
+from wfs_ros.conventions import NAMED_DIRECTIONS, Status
 from wfs_ros.core.engine import CapacityEngine
-from wfs_ros.core.force_analysis import BAD_FORCE, NO_CAPACITY, OK, OUTSIDE, ForceAnalyzer
+from wfs_ros.core.force_analysis import ForceAnalyzer, ForceStatus
+from wfs_ros.core.problem import WFSOptions
 from wfs_ros.core.result import WFSResult
-from wfs_ros.lp.qp import HighsLeastNorm, OsqpLeastNorm
+from wfs_ros.lp.qp import HighsLeastNorm, OsqpLeastNorm, QPStatus
 
 MODES = ("none", "disloc", "disloc+comp")
 
@@ -56,7 +56,7 @@ def test_tensions_reproduce_the_force_and_respect_every_constraint(cycles, mode)
             u /= np.linalg.norm(u)
             F = rng.uniform(0.1, 0.9) * res.capacity(u) * u
             fa = an.analyse(res, F)
-            assert fa.status == OK, fa.text
+            assert fa.status == ForceStatus.OK, fa.text
             _check_tensions(fa, res, F)
             assert 0.0 < fa.utilization < 1.0
             assert fa.force_margin > 0.0
@@ -102,7 +102,9 @@ def test_twice_the_capacity_is_outside_with_nan_tension_fields(cycles):
             for name in ("front", "up", "left"):
                 u = np.asarray(NAMED_DIRECTIONS[name], float)
                 fa = an.analyse(cyc.result, 2.0 * cyc.named[name] * u)
-                assert fa.status == OUTSIDE and ("feasible set" in fa.text or "no muscle tensions" in fa.text)
+                assert fa.status == ForceStatus.OUTSIDE and (
+                    "feasible set" in fa.text or "no muscle tensions" in fa.text
+                )
                 assert fa.utilization >= 1.9
                 assert fa.force_margin < 0.0
                 assert fa.tensions is None
@@ -123,7 +125,7 @@ def test_force_between_inner_and_outer_bound_is_decided_by_the_qp(cycles):
     F = centre + (res.offsets[i] - n @ centre) * n + 0.9 * gaps[i] * n
     fa = an.analyse(res, F)
     assert fa.force_margin < 0.0
-    assert fa.status in (OK, OUTSIDE)
+    assert fa.status in (ForceStatus.OK, ForceStatus.OUTSIDE)
     if fa.ok:  # a real hand force beyond the inner polytope: tensions exist and are checked
         _check_tensions(fa, res, F)
     else:
@@ -138,7 +140,7 @@ def test_infeasible_qp_gives_nan_and_the_reason(cycles):
     cut = WFSResult(**{**res.__dict__, "support": np.full(len(res.offsets), np.inf)})
     F = 3.0 * cut.capacity([0.0, 0.0, 1.0]) * np.array([0.0, 0.0, 1.0])
     fa = ForceAnalyzer().analyse(cut, F)
-    assert fa.status == OUTSIDE
+    assert fa.status == ForceStatus.OUTSIDE
     assert "no muscle tensions produce the force under the constraints" in fa.text
     assert "osqp" in fa.text and "highs" in fa.text
     assert math.isnan(fa.gh_ellipse_measure) and math.isnan(fa.max_activation)
@@ -150,10 +152,10 @@ def test_bad_force_and_no_capacity(cycles):
     res = cycles["none"][0].result
     for bad in ([math.nan, 0.0, 0.0], [math.inf, 0.0, 0.0], [1.0, 2.0]):
         fa = an.analyse(res, bad)
-        assert fa.status == BAD_FORCE and "finite" in fa.text
+        assert fa.status == ForceStatus.BAD_FORCE and "finite" in fa.text
         assert math.isnan(fa.utilization) and math.isnan(fa.force_margin) and np.all(np.isnan(fa.applied_force))
-    fa = an.analyse(WFSResult(status="gh_infeasible"), [1.0, 0.0, 0.0])
-    assert fa.status == NO_CAPACITY and "gh_infeasible" in fa.text
+    fa = an.analyse(WFSResult(status=Status.GH_INFEASIBLE), [1.0, 0.0, 0.0])
+    assert fa.status == ForceStatus.NO_CAPACITY and "gh_infeasible" in fa.text
     assert math.isnan(fa.utilization) and np.allclose(fa.applied_force, [1.0, 0.0, 0.0])
 
 
@@ -207,6 +209,6 @@ def test_osqp_least_norm_detects_infeasibility():
     qp = OsqpLeastNorm()
     A = np.array([[1.0, 1.0]])
     sol = qp.solve(A, [3.0], [3.0], [0.0, 0.0], [1.0, 1.0])
-    assert sol.status == "infeasible"
+    assert sol.status == QPStatus.INFEASIBLE
     sol = qp.solve(A, [1.0], [1.0], [0.0, 0.0], [1.0, 1.0])
     assert sol.ok and np.allclose(sol.x, [0.5, 0.5], atol=1e-6)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -36,11 +37,16 @@ from ..lp.qp import HighsLeastNorm, OsqpLeastNorm, QPSolution
 from .constraints import ellipse_measure
 from .result import WFSResult
 
-OK = "ok"
-OUTSIDE = "outside"  # no muscle tensions produce the force under the constraints
-NO_CAPACITY = "no_capacity"  # the cycle has no polytope
-BAD_FORCE = "bad_force"  # NaN / inf force
-SOLVER_FAILURE = "solver_failure"
+
+class ForceStatus(StrEnum):
+    """Outcome of one force analysis; the value starts the answer's ``force_status_text``."""
+
+    OK = "ok"
+    OUTSIDE = "outside"  # no muscle tensions produce the force under the constraints
+    NO_CAPACITY = "no_capacity"  # the cycle has no polytope
+    BAD_FORCE = "bad_force"  # NaN / inf force
+    SOLVER_FAILURE = "solver_failure"  # the minimum-effort QP could not be solved
+
 
 #: N: a GH reaction smaller than this has no meaningful shear/compression ratio (measure 0)
 NO_GH_LOAD_N = 1e-6
@@ -52,9 +58,9 @@ def _nan3() -> np.ndarray:
 
 @dataclass
 class ForceAnalysis:
-    """The analysis of one hand force.  Tension quantities are NaN unless ``status == "ok"``."""
+    """The analysis of one hand force.  Tension quantities are NaN unless ``status`` is ``ForceStatus.OK``."""
 
-    status: str
+    status: ForceStatus
     text: str
     applied_force: np.ndarray = field(default_factory=_nan3)  # (3,) N, model world frame
     utilization: float = math.nan
@@ -70,10 +76,10 @@ class ForceAnalysis:
 
     @property
     def ok(self) -> bool:
-        return self.status == OK
+        return self.status == ForceStatus.OK
 
 
-def not_analysed(status: str, text: str, force=None) -> ForceAnalysis:
+def not_analysed(status: ForceStatus, text: str, force=None) -> ForceAnalysis:
     """An analysis without numbers (``force``, if finite, is still reported as applied)."""
     f = _nan3() if force is None else np.asarray(force, dtype=float).reshape(3)
     return ForceAnalysis(status, text, applied_force=f if np.all(np.isfinite(f)) else _nan3())
@@ -115,10 +121,10 @@ class ForceAnalyzer:
     def _analyse(self, result: WFSResult, force) -> ForceAnalysis:
         F = np.asarray(force, dtype=float).reshape(-1)
         if F.shape != (3,) or not np.all(np.isfinite(F)):
-            return not_analysed(BAD_FORCE, f"hand force must be 3 finite numbers, got {F.tolist()}")
+            return not_analysed(ForceStatus.BAD_FORCE, f"hand force must be 3 finite numbers, got {F.tolist()}")
         if not result.ok or result.lp is None:
-            return not_analysed(NO_CAPACITY, f"no capacity in this cycle ({result.status})", F)
-        out = ForceAnalysis(OK, "", applied_force=F.copy())
+            return not_analysed(ForceStatus.NO_CAPACITY, f"no capacity in this cycle ({result.status})", F)
+        out = ForceAnalysis(ForceStatus.OK, "", applied_force=F.copy())
         N, d = np.asarray(result.normals, float), np.asarray(result.offsets, float)
         nF = N @ F
         out.force_margin = float(np.min(d - nF))
@@ -128,7 +134,7 @@ class ForceAnalyzer:
             beyond = np.where(np.isfinite(sup), nF - sup, -np.inf)
             i = int(np.argmax(beyond)) if len(beyond) else -1
             if i >= 0 and beyond[i] > self.force_tol:
-                out.status = OUTSIDE
+                out.status = ForceStatus.OUTSIDE
                 out.text = (
                     f"the force is outside the feasible set: {beyond[i]:.3g} N beyond its outer bound "
                     f"(face {i}); no muscle tensions produce it"
@@ -160,7 +166,7 @@ class ForceAnalyzer:
         out.solver = solver
         if t is None:
             infeasible = "infeasible" in why
-            out.status = OUTSIDE if infeasible else SOLVER_FAILURE
+            out.status = ForceStatus.OUTSIDE if infeasible else ForceStatus.SOLVER_FAILURE
             head = (
                 "no muscle tensions produce the force under the constraints"
                 if infeasible

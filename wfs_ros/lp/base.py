@@ -10,17 +10,22 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-OPTIMAL = "optimal"
-INFEASIBLE = "infeasible"
-FAILED = "failed"  # numerical trouble, iteration limit, not converged
+
+class LPStatus(StrEnum):
+    """Outcome of one LP solve (the value appears in the ICHM's failure texts)."""
+
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    FAILED = "failed"  # numerical trouble, iteration limit, not converged
 
 
 @dataclass
 class LPSolution:
-    status: str
+    status: LPStatus
     x: np.ndarray | None = None
     value: float = float("nan")  # objective value of the *maximisation*
     detail: str = ""
@@ -28,7 +33,7 @@ class LPSolution:
 
     @property
     def ok(self) -> bool:
-        return self.status == OPTIMAL
+        return self.status == LPStatus.OPTIMAL
 
 
 @dataclass

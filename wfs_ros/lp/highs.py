@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import FAILED, INFEASIBLE, OPTIMAL, GeneralLP, LPBackend, LPSolution, objective
+from .base import GeneralLP, LPBackend, LPSolution, LPStatus, objective
 
 try:
     import highspy
@@ -84,10 +84,12 @@ def _result(h: highspy.Highs, want_basis: bool) -> LPSolution:
     if st == highspy.HighsModelStatus.kOptimal:
         sol = h.getSolution()
         x = np.array(sol.col_value)
-        return LPSolution(OPTIMAL, x, -h.getInfo().objective_function_value, basis=h.getBasis() if want_basis else None)
+        return LPSolution(
+            LPStatus.OPTIMAL, x, -h.getInfo().objective_function_value, basis=h.getBasis() if want_basis else None
+        )
     if st == highspy.HighsModelStatus.kInfeasible:
-        return LPSolution(INFEASIBLE, detail=h.modelStatusToString(st))
-    return LPSolution(FAILED, detail=h.modelStatusToString(st))
+        return LPSolution(LPStatus.INFEASIBLE, detail=h.modelStatusToString(st))
+    return LPSolution(LPStatus.FAILED, detail=h.modelStatusToString(st))
 
 
 class HighsBackend(LPBackend):

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import scipy.sparse as sp
 
-from .base import FAILED, INFEASIBLE, OPTIMAL, GeneralLP, LPBackend, LPSolution, objective
+from .base import GeneralLP, LPBackend, LPSolution, LPStatus, objective
 
 try:
     import osqp
@@ -51,13 +51,13 @@ def _interpret(res, n_var) -> LPSolution:
     status = res.info.status
     if res.info.status_val == osqp.constant("OSQP_SOLVED"):
         detail = "polished" if res.info.status_polish == 1 else "not polished"
-        return LPSolution(OPTIMAL, np.asarray(res.x[:n_var]).copy(), -res.info.obj_val, detail=detail)
+        return LPSolution(LPStatus.OPTIMAL, np.asarray(res.x[:n_var]).copy(), -res.info.obj_val, detail=detail)
     if res.info.status_val in (
         osqp.constant("OSQP_PRIMAL_INFEASIBLE"),
         osqp.constant("OSQP_PRIMAL_INFEASIBLE_INACCURATE"),
     ):
-        return LPSolution(INFEASIBLE, detail=status)
-    return LPSolution(FAILED, detail=status)
+        return LPSolution(LPStatus.INFEASIBLE, detail=status)
+    return LPSolution(LPStatus.FAILED, detail=status)
 
 
 class OsqpBackend(LPBackend):
@@ -88,7 +88,7 @@ class OsqpBackend(LPBackend):
         prob, lp = self._require(self._prob), self._require(self._lp)
         prob.update(q=-objective(lp, c))
         res = _run(prob, lp.m)
-        if res.status == FAILED:
+        if res.status == LPStatus.FAILED:
             # one retry at 10x looser tolerances; the result says so in its detail
             loose = 10.0 * self.settings["eps_abs"]
             prob.update_settings(eps_abs=loose, eps_rel=loose, max_iter=4 * self.settings["max_iter"])

@@ -14,14 +14,19 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-SOLVED = "solved"
-INFEASIBLE = "infeasible"
-FAILED = "failed"
+
+class QPStatus(StrEnum):
+    """Outcome of one least-norm QP solve."""
+
+    SOLVED = "solved"
+    INFEASIBLE = "infeasible"
+    FAILED = "failed"
 
 
 @dataclass(frozen=True)
@@ -37,7 +42,7 @@ class ActiveSet:
 
 @dataclass
 class QPSolution:
-    status: str
+    status: QPStatus
     x: np.ndarray | None = None
     detail: str = ""
     iterations: int = 0
@@ -46,7 +51,7 @@ class QPSolution:
 
     @property
     def ok(self) -> bool:
-        return self.status == SOLVED
+        return self.status == QPStatus.SOLVED
 
 
 def active_set(A, row_lo, row_hi, lb, ub, x, tol: float = 1e-7) -> ActiveSet:
@@ -124,7 +129,7 @@ def solve_on_active_set(
         worst = [float(v.max(initial=-np.inf)) for v in (v_hi, v_lo, v_ub, v_lb)]
         k = int(np.argmax(worst))
         if worst[k] <= 0.0:
-            return QPSolution(SOLVED, x, "active set", 0, "active set", ActiveSet(hi_r, lo_r, at_lb, at_ub))
+            return QPSolution(QPStatus.SOLVED, x, "active set", 0, "active set", ActiveSet(hi_r, lo_r, at_lb, at_ub))
         if k == 0:
             hi_r[int(np.argmax(v_hi))] = True
         elif k == 1:
@@ -222,11 +227,13 @@ class OsqpLeastNorm:
             infeasible = status_val in (c("OSQP_PRIMAL_INFEASIBLE"), c("OSQP_PRIMAL_INFEASIBLE_INACCURATE"))
         it = self.last_iterations = int(res.info.iter)
         if solved:
-            return QPSolution(SOLVED, np.asarray(res.x).copy(), "polished" if polished else "not polished", it, "osqp")
+            return QPSolution(
+                QPStatus.SOLVED, np.asarray(res.x).copy(), "polished" if polished else "not polished", it, "osqp"
+            )
         if infeasible:
-            return QPSolution(INFEASIBLE, None, str(res.info.status), it, "osqp")
+            return QPSolution(QPStatus.INFEASIBLE, None, str(res.info.status), it, "osqp")
         self.reset()  # no iterate of a failed solve seeds the next one
-        return QPSolution(FAILED, None, str(res.info.status), it, "osqp")
+        return QPSolution(QPStatus.FAILED, None, str(res.info.status), it, "osqp")
 
 
 class HighsLeastNorm:
@@ -269,7 +276,7 @@ class HighsLeastNorm:
         st = h.getModelStatus()
         text = h.modelStatusToString(st)
         if st == highspy.HighsModelStatus.kOptimal:
-            return QPSolution(SOLVED, np.asarray(h.getSolution().col_value, float), text, method="highs")
+            return QPSolution(QPStatus.SOLVED, np.asarray(h.getSolution().col_value, float), text, method="highs")
         if st in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):
-            return QPSolution(INFEASIBLE, None, text, method="highs")
-        return QPSolution(FAILED, None, text, method="highs")
+            return QPSolution(QPStatus.INFEASIBLE, None, text, method="highs")
+        return QPSolution(QPStatus.FAILED, None, text, method="highs")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
-from .base import FAILED, INFEASIBLE, OPTIMAL, GeneralLP, LPBackend, LPSolution, objective
+from .base import GeneralLP, LPBackend, LPSolution, LPStatus, objective
 
 
 class ScipyBackend(LPBackend):
@@ -36,7 +36,7 @@ class ScipyBackend(LPBackend):
             method="highs",
         )
         if res.status == 0:
-            return LPSolution(OPTIMAL, np.asarray(res.x), -float(res.fun))
+            return LPSolution(LPStatus.OPTIMAL, np.asarray(res.x), -float(res.fun))
         if res.status == 2:
-            return LPSolution(INFEASIBLE, detail=res.message)
-        return LPSolution(FAILED, detail=res.message)
+            return LPSolution(LPStatus.INFEASIBLE, detail=res.message)
+        return LPSolution(LPStatus.FAILED, detail=res.message)

@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ...lp.base import INFEASIBLE, LPBackend
+from ...lp.base import LPBackend, LPStatus
 from ..basis import BasisSet, basis_from_status, dual_tables, seed_points
 from ..kernels.simplex import SimplexStatus, solve_batch
 from ..problem import LPData
@@ -101,7 +101,7 @@ class LPDispatch:
         self.backend_lps += 1
         sol = self.backend.maximize(c, want_basis=self.bases is not None)
         if not sol.ok or sol.x is None:
-            raise LPFailure(f"LP {sol.status}: {sol.detail}", infeasible=sol.status == INFEASIBLE)
+            raise LPFailure(f"LP {sol.status}: {sol.detail}", infeasible=sol.status == LPStatus.INFEASIBLE)
         t = np.asarray(sol.x, float)
         F = lp.force(t)
         sup, bid = float(c @ F), -1
