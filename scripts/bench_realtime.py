@@ -29,9 +29,10 @@ import numpy as np
 
 from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.apps.playback.bag import read_joint_states
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.ichm import PHASES
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 from wfs_ros.models import load_model
 
 TARGETS = {

@@ -68,8 +68,8 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def capacities(model, q) -> dict[str, float]:
-    from wfs_ros.core import compute_wfs
     from wfs_ros.core.problem import WFSOptions
+    from wfs_ros.core.solve import compute_wfs
 
     return compute_wfs(model.state(q), WFSOptions()).named_capacity()
 

@@ -375,8 +375,8 @@ def test_address_auto_without_a_cluster_exits_2(tmp_path):
 # -- Ray ----------------------------------------------------------------------------------------
 def _serial_reference(spec):
     """The same chunks through a plain loop over two CapacityEngines (reset per chunk, like a worker)."""
-    from wfs_ros.core import WFSOptions
     from wfs_ros.core.engine import CapacityEngine
+    from wfs_ros.core.problem import WFSOptions
     from wfs_ros.models import load_model
 
     opts = WFSOptions(**spec.options)

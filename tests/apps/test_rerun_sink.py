@@ -9,7 +9,8 @@ import pytest
 from wfs_ros.conventions import NAMED_DIRECTIONS, PAPER_POSTURES_DEG
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.problem import WFSOptions
-from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink, entity_paths, parse_rerun_mode
+from wfs_ros.sinks.rerun_layout import entity_paths
+from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink, parse_rerun_mode
 
 STAMP0 = 1_750_000_000.0
 SCALE = 0.002
@@ -99,7 +100,7 @@ def test_rrd_roundtrip(tmp_path, cycles):
 
     # the posture, the GH load of the strongest vertex (max F_x: the default jrf_direction),
     # tolerance, latency, status: as computed
-    from wfs_ros.sinks.rerun_sink import COORDINATES
+    from wfs_ros.conventions import COORDINATES
 
     for j, name in enumerate(COORDINATES):
         np.testing.assert_allclose(series(f"/joints/{name}"), [c.q[j] for c, _ in cycles])
@@ -146,7 +147,7 @@ def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
 
     from rerun.chunk import RrdReader
 
-    from wfs_ros.sinks.rerun_sink import RerunWorker
+    from wfs_ros.sinks.rerun_worker import RerunWorker
 
     path = tmp_path / "w.rrd"
     sink = RerunSink(f"file:{path}", scale_m_per_n=SCALE)
@@ -198,7 +199,7 @@ def test_worker_sends_buffered_scalars_when_idle(tmp_path, cycles):
     """Cycles wait for a batch, but never longer than max_delay_s once the node goes quiet."""
     import time
 
-    from wfs_ros.sinks.rerun_sink import RerunWorker
+    from wfs_ros.sinks.rerun_worker import RerunWorker
 
     sink = RerunSink(f"file:{tmp_path / 'idle.rrd'}", batch=100, max_delay_s=0.05)
     w = RerunWorker(sink)

@@ -17,7 +17,7 @@ import pyarrow as pa
 import pytest
 
 from tests.helpers import domain_ids
-from wfs_ros.sinks.rerun_sink import ENTITIES, entity_paths
+from wfs_ros.sinks.rerun_layout import ENTITIES, entity_paths
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

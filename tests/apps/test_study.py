@@ -10,9 +10,9 @@ import pytest
 
 from wfs_ros.conventions import NAMED_DIRECTIONS, PAPER_POSTURES_DEG
 from wfs_ros.core.constraints import ellipse_measure
-from wfs_ros.core.result import ray_through_halfspaces
+from wfs_ros.core.geometry import ray_through_halfspaces, rays_through_halfspaces
 from wfs_ros.study import load_paper_values, run_study
-from wfs_ros.study.rays import rays_through_halfspaces, sphere_grid
+from wfs_ros.study.rays import sphere_grid
 
 pytestmark = pytest.mark.slow  # runs the study
 
@@ -60,7 +60,8 @@ def test_vectorised_rays_match_core():
 
 
 def test_min_effort_osqp_agrees_with_highs_at_an_interior_force():
-    from wfs_ros.core import WFSOptions, compute_wfs
+    from wfs_ros.core.problem import WFSOptions
+    from wfs_ros.core.solve import compute_wfs
     from wfs_ros.models import load_model
     from wfs_ros.study.effort import SRC_HIGHS, SRC_OSQP, MinEffortQP
 
@@ -178,7 +179,7 @@ def test_gh_satisfaction_rederived(study):
 
 
 def test_min_effort_tensions_satisfy_the_vertex_qp(study):
-    from wfs_ros.core import build_lp
+    from wfs_ros.core.problem import build_lp
     from wfs_ros.models import load_model
     from wfs_ros.study.analysis import options_for
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 from wfs_ros.models.base import ArmState, glenoid_frame
 from wfs_ros.study.paper import PAPER_VALUES
 from wfs_ros.study.variants import (

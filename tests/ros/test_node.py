@@ -450,7 +450,7 @@ def test_max_force_service(live, reference):
         np.testing.assert_allclose(jg, jw @ state.R_0_GF, atol=1e-4)
         if mode == "":  # constrained: the compression limit holds, and the polytope is an inner bound
             assert -jg[0] <= 1500.0 + 1e-3
-            from wfs_ros.core.result import ray_through_halfspaces
+            from wfs_ros.core.geometry import ray_through_halfspaces
 
             P = np.array(a.face_planes).reshape(-1, 4)
             inner = ray_through_halfspaces(P[:, :3], P[:, 3], u)

@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.core import WFSOptions, build_lp
 from wfs_ros.core.certify import check_result
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.exact import support_lp
 from wfs_ros.core.gh import add_gh_quantities
 from wfs_ros.core.ichm import ICHMSettings, ichm
+from wfs_ros.core.problem import WFSOptions, build_lp
 from wfs_ros.lp import make_backend
 
 TINY = 1e-9  # s

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from wfs_ros.conventions import PAPER_POSTURES_DEG
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.constraints import GHCone
 from wfs_ros.core.exact import support_lp
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 from wfs_ros.lp import make_backend
 
 MODES = ("none", "disloc", "disloc+comp")

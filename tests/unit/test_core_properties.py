@@ -10,8 +10,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.constraints import GHCone
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 
 pytestmark = pytest.mark.slow  # loads MyoArm
 MODEL = None

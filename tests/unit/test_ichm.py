@@ -8,13 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.certify import check_result
 from wfs_ros.core.constraints import GHCone
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.exact import support_lp
 from wfs_ros.core.gh import add_gh_quantities
 from wfs_ros.core.ichm import ICHMSettings, ichm
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 from wfs_ros.lp import make_backend
 
 MODES = ("none", "disloc", "disloc+comp")

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
-from wfs_ros.core import WFSOptions, compute_wfs
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.kernels import bounds, hull, points, simplex
+from wfs_ros.core.problem import WFSOptions
+from wfs_ros.core.solve import compute_wfs
 from wfs_ros.core.standard_form import StandardForm
 
 
@@ -38,7 +39,7 @@ def test_no_recompilation_across_postures_modes_and_runs(arm):
 
 
 def test_standard_form_arrays_are_contiguous_float64(arm):
-    from wfs_ros.core import build_lp
+    from wfs_ros.core.problem import build_lp
     from wfs_ros.core.standard_form import standard_form
 
     for mode in ("none", "disloc", "disloc+comp"):

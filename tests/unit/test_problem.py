@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.core import WFSOptions, build_lp
-from wfs_ros.core.problem import null_space_basis
+from wfs_ros.core.problem import WFSOptions, build_lp, null_space_basis
 
 
 def _random_rotation(k, rng):

@@ -7,9 +7,10 @@ import pytest
 
 from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.apps.playback.bag import read_joint_states
-from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.exact import support_lp
+from wfs_ros.core.problem import WFSOptions, build_lp
+from wfs_ros.core.solve import compute_wfs
 
 
 @pytest.fixture(scope="module")

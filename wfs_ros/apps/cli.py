@@ -91,7 +91,7 @@ def cmd_matrices(args) -> int:
 
 
 def cmd_capacity(args) -> int:
-    from ..core import compute_wfs
+    from ..core.solve import compute_wfs
 
     model = _load(args)
     state = model.state(_posture(args, model))

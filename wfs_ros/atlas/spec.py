@@ -355,7 +355,7 @@ def options_dict(constraints: str, tol: float, **kw) -> dict:
     """The WFSOptions of an atlas (validated) as a plain dict."""
     from dataclasses import asdict
 
-    from ..core import WFSOptions
+    from ..core.problem import WFSOptions
 
     try:
         o = WFSOptions(constraints=constraints, tol=float(tol), **kw)

@@ -107,7 +107,7 @@ def _load(spec: str, side: str):
 
 class ChunkComputer:
     """Computes atlas chunks.  ``models``: model specs (``myoarm`` or ``.osim`` paths) indexed by
-    the chunk's model index; ``options``: :class:`~wfs_ros.core.WFSOptions` fields;
+    the chunk's model index; ``options``: :class:`~wfs_ros.core.problem.WFSOptions` fields;
     ``directions``: (k, 3) requested directions with their ``direction_columns``; ``side``:
     ``right`` (the models as they are) or ``left`` (mirrored)."""
 
@@ -128,8 +128,8 @@ class ChunkComputer:
         if m in self._pairs:
             self._pairs.move_to_end(m)
             return self._pairs[m]
-        from ..core import WFSOptions
         from ..core.engine import CapacityEngine
+        from ..core.problem import WFSOptions
 
         opts = WFSOptions(**self.options)
         model = _load(self.models[m], self.side)

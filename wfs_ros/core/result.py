@@ -15,16 +15,8 @@ if TYPE_CHECKING:
     from .basis import BasisSet
     from .problem import LPData, WFSOptions
 
-__all__ = ["STATUSES", "WFSResult", "ray_through_halfspaces", "rays_through_halfspaces"]
-
-# the statuses a computation can end with
+# Leftover for wfs_ros/core/engine.py until it imports ``Status`` from ``wfs_ros.conventions``.
 OK = Status.OK
-ITERATION_CAP = Status.ITERATION_CAP
-GH_INFEASIBLE = Status.GH_INFEASIBLE
-INFEASIBLE = Status.INFEASIBLE
-SOLVER_FAILURE = Status.SOLVER_FAILURE
-DEGENERATE = Status.DEGENERATE
-STATUSES = (OK, ITERATION_CAP, GH_INFEASIBLE, INFEASIBLE, SOLVER_FAILURE, DEGENERATE)
 
 
 def _rows(k: int = 3) -> Any:
@@ -43,7 +35,7 @@ class WFSResult:
     true set; ``{F : normals . F <= support}`` contains it, and ``support - offsets <= tol`` per
     face when the status is ``ok``."""
 
-    status: str
+    status: Status
     vertices: np.ndarray = _rows()  # (k, 3) N
     faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))  # (f, 3) ccw from outside
     normals: np.ndarray = _rows()  # (f, 3) unit, outward
@@ -74,7 +66,7 @@ class WFSResult:
 
     @property
     def ok(self) -> bool:
-        return self.status in (OK, ITERATION_CAP) and len(self.vertices) >= 4
+        return self.status in (Status.OK, Status.ITERATION_CAP) and len(self.vertices) >= 4
 
     @property
     def empty(self) -> bool:

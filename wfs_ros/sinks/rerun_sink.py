@@ -33,24 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..conventions import COORDINATES, Status
-from .rerun_layout import ENTITIES, JRF_DRAW_FACTOR, SKELETON_ORDER, TIMELINE, Entity, blueprint, entity_paths
-from .rerun_worker import RerunWorker
-
-__all__ = [
-    "ENTITIES",
-    "JRF_DRAW_FACTOR",
-    "SKELETON_ORDER",
-    "STATUS_TEXT_PERIOD_S",
-    "TIMELINE",
-    "CycleInfo",
-    "Entity",
-    "RerunMode",
-    "RerunSink",
-    "RerunWorker",
-    "blueprint",
-    "entity_paths",
-    "parse_rerun_mode",
-]
+from .rerun_layout import JRF_DRAW_FACTOR, SKELETON_ORDER, TIMELINE, blueprint
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The study's computations on one model: polytopes, Table 2, sphere map, GH satisfaction,
 minimum-effort coordination and compression.  Everything comes from the capacity core
-(:func:`wfs_ros.core.compute_wfs`); the paper's numbers are only compared with (the verdicts on
+(:func:`wfs_ros.core.solve.compute_wfs`); the paper's numbers are only compared with (the verdicts on
 its claims: :mod:`.claims`)."""
 
 from __future__ import annotations
@@ -11,12 +11,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..conventions import NAMED_DIRECTIONS, PAPER_POSTURES_DEG, RATIO_AP, RATIO_CC, SIDES
-from ..core import WFSOptions, compute_wfs
 from ..core.constraints import ellipse_measure
 from ..core.exact import ray_lp
+from ..core.geometry import rays_through_halfspaces
+from ..core.problem import WFSOptions
+from ..core.solve import compute_wfs
 from ..lp import GeneralLP, make_backend
 from .effort import ACCEPT_TOL_N, SOURCE_NAMES, EffortStats, MinEffortQP
-from .rays import rays_through_halfspaces, sphere_grid
+from .rays import sphere_grid
 
 #: polytopes computed per posture: the three constraint modes and the disloc mode with the
 #: paper's circumscribed polygon (Fig. 2), used for the rigorous ellipse tests

@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.geometry import rays_through_halfspaces
-
-__all__ = ["rays_through_halfspaces", "sphere_grid"]
-
 
 def sphere_grid(resolution_deg: float):
     """Longitude/latitude grid of unit directions in the model world frame (x front, y left, z up).

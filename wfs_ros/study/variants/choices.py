@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...conventions import PAPER_POSTURES_DEG
-from ...core import WFSOptions
 from ...core.constraints import CompressionLimit, GHCone, ellipse_polygon, jrf_gf_map
+from ...core.problem import WFSOptions
 from ..analysis import LOOSE, STRICT
 
 POSTURES = tuple(PAPER_POSTURES_DEG)

@@ -9,11 +9,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...conventions import PAPER_POSTURES_DEG
-from ...core import WFSResult, compute_wfs
 from ...core.constraints import ellipse_measure, jrf_gf_map
+from ...core.geometry import rays_through_halfspaces
+from ...core.result import WFSResult
+from ...core.solve import compute_wfs
 from ...lp import GeneralLP, make_backend
 from ..analysis import STRICT, TABLE2_COLUMNS, share, table2_entry
-from ..rays import rays_through_halfspaces, sphere_grid
+from ..rays import sphere_grid
 from .choices import (
     HAND_FRAME_BODY,
     MINMAX_READINGS,
