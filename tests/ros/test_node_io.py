@@ -14,21 +14,11 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from wfs_ros.conventions import COORDINATES
-from wfs_ros.ros.inputs import (
-    ACCEPTED,
-    CLAMPED,
-    DUPLICATE,
-    INPUT_STATUSES,
-    REJECTED,
-    STAMP_DROPPED,
-    JointMapper,
-    LatestSlot,
-    NodeStats,
-    StampGate,
-    StampMemory,
-    parse_joint_map,
-)
+from wfs_ros.conventions import COORDINATES, Status
+from wfs_ros.ros.inputs import LatestSlot
+from wfs_ros.ros.joints import JointMapper, parse_joint_map
+from wfs_ros.ros.stamps import DUPLICATE, StampGate, StampMemory
+from wfs_ros.ros.stats import Count, NodeStats
 
 RANGES = np.array(
     [
@@ -64,14 +54,14 @@ def mapper(policy="clamp", joint_map=None):
 @given(names=any_names, positions=st.lists(any_float, max_size=12), policy=st.sampled_from(["clamp", "reject"]))
 def test_arbitrary_contents_never_raise(names, positions, policy):
     r = mapper(policy).map(names, positions)
-    assert r.status in (ACCEPTED, CLAMPED, REJECTED)
+    assert r.status in (Status.OK, Status.INPUT_CLAMPED, Status.INPUT_REJECTED)
     assert isinstance(r.reason, str) and r.reason
-    if r.status == REJECTED:
+    if r.status == Status.INPUT_REJECTED:
         assert r.q is None and not r.ok
     else:
         assert r.q.shape == (7,) and np.all(np.isfinite(r.q))
         assert np.all(r.q >= LO) and np.all(r.q <= HI)
-        assert r.clamped == (r.status == CLAMPED)
+        assert r.clamped == (r.status == Status.INPUT_CLAMPED)
 
 
 @settings(max_examples=100, deadline=None)
@@ -83,7 +73,7 @@ def test_arbitrary_contents_never_raise(names, positions, policy):
 )
 def test_garbage_types_never_raise(data, positions):
     r = mapper().map(data, positions)
-    assert r.status == REJECTED and r.reason and r.q is None
+    assert r.status == Status.INPUT_REJECTED and r.reason and r.q is None
 
 
 # -- valid input maps exactly -------------------------------------------------------------------
@@ -106,7 +96,7 @@ def test_valid_input_maps_exactly(q, perm, suffix, extra):
         names.append(n)
         pos.append(v)
     r = mapper().map(names, pos)
-    assert r.status == ACCEPTED, r.reason
+    assert r.status == Status.OK, r.reason
     assert np.array_equal(r.q, q)  # bit-exact, not approximately
 
 
@@ -114,7 +104,7 @@ def test_valid_input_maps_exactly(q, perm, suffix, extra):
 def test_explicit_joint_map(q):
     m = mapper(joint_map=[f"robot_j{i}={c}" for i, c in enumerate(COORDINATES)])
     r = m.map([f"robot_j{i}" for i in range(7)], list(q))
-    assert r.status == ACCEPTED and np.array_equal(r.q, q)
+    assert r.status == Status.OK and np.array_equal(r.q, q)
 
 
 def test_joint_map_errors():
@@ -134,7 +124,7 @@ def test_non_finite_rejected(q, i, bad):
     pos = list(q)
     pos[i] = bad
     r = mapper().map(list(COORDINATES), pos)
-    assert r.status == REJECTED and "non-finite" in r.reason and COORDINATES[i] in r.reason
+    assert r.status == Status.INPUT_REJECTED and "non-finite" in r.reason and COORDINATES[i] in r.reason
 
 
 @given(q=in_range_q, i=st.integers(0, 6))
@@ -142,25 +132,25 @@ def test_missing_coordinate_rejected(q, i):
     names = [c for j, c in enumerate(COORDINATES) if j != i]
     pos = [float(v) for j, v in enumerate(q) if j != i]
     r = mapper().map(names, pos)
-    assert r.status == REJECTED and "missing" in r.reason and COORDINATES[i] in r.reason
+    assert r.status == Status.INPUT_REJECTED and "missing" in r.reason and COORDINATES[i] in r.reason
 
 
 @given(q=in_range_q, n_pos=st.integers(0, 12))
 def test_length_mismatch_rejected(q, n_pos):
     assume(n_pos != 7)
     r = mapper().map(list(COORDINATES), list(np.resize(q, n_pos)))
-    assert r.status == REJECTED and "lengths must match" in r.reason
+    assert r.status == Status.INPUT_REJECTED and "lengths must match" in r.reason
 
 
 def test_empty_duplicate_and_ambiguous_names():
     q = list((LO + HI) / 2)
     assert "empty joint name list" in mapper().map([], []).reason
     r = mapper().map(list(COORDINATES[:6]) + [""], q)
-    assert r.status == REJECTED and "empty joint name" in r.reason
+    assert r.status == Status.INPUT_REJECTED and "empty joint name" in r.reason
     r = mapper().map(list(COORDINATES) + ["elv_angle"], q + [0.0])
-    assert r.status == REJECTED and "duplicate" in r.reason
+    assert r.status == Status.INPUT_REJECTED and "duplicate" in r.reason
     r = mapper().map(list(COORDINATES) + ["elv_angle_r"], q + [0.0])
-    assert r.status == REJECTED and "both map" in r.reason
+    assert r.status == Status.INPUT_REJECTED and "both map" in r.reason
 
 
 @given(q=in_range_q, i=st.integers(0, 6), over=st.floats(1e-6, 10.0), side=st.sampled_from([-1, 1]))
@@ -168,12 +158,12 @@ def test_out_of_range_clamp_or_reject(q, i, over, side):
     pos = q.copy()
     pos[i] = (HI[i] + over) if side > 0 else (LO[i] - over)
     rc = mapper("clamp").map(list(COORDINATES), list(pos))
-    assert rc.status == CLAMPED and rc.clamped and COORDINATES[i] in rc.reason
+    assert rc.status == Status.INPUT_CLAMPED and rc.clamped and COORDINATES[i] in rc.reason
     expect = q.copy()
     expect[i] = HI[i] if side > 0 else LO[i]
     assert np.array_equal(rc.q, expect)
     rr = mapper("reject").map(list(COORDINATES), list(pos))
-    assert rr.status == REJECTED and "out of range" in rr.reason and COORDINATES[i] in rr.reason
+    assert rr.status == Status.INPUT_REJECTED and "out of range" in rr.reason and COORDINATES[i] in rr.reason
 
 
 def test_bad_policy():
@@ -196,8 +186,10 @@ def test_stamp_gate_properties(stamps):
     accepted: list[int] = []
     for s in stamps:
         v = g.check(NOW - 10**9 + s, NOW)
-        assert v.status in INPUT_STATUSES and (v.accepted or v.reason)
-        if v.status in (ACCEPTED, STAMP_DROPPED, REJECTED):
+        assert v.status in (Status.OK, Status.STAMP_DROPPED, Status.INPUT_REJECTED, DUPLICATE) and (
+            v.accepted or v.reason
+        )
+        if v.status in (Status.OK, Status.STAMP_DROPPED, Status.INPUT_REJECTED):
             answered.append(s)
         if v.accepted:
             accepted.append(s)
@@ -211,15 +203,15 @@ def test_stamp_gate_cases():
     assert g.check(NOW - 100, NOW).accepted
     assert g.check(NOW - 100, NOW).status == DUPLICATE
     v = g.check(NOW - 200, NOW)
-    assert v.status == STAMP_DROPPED and "out of order" in v.reason
+    assert v.status == Status.STAMP_DROPPED and "out of order" in v.reason
     assert g.check(NOW - 200, NOW).status == DUPLICATE  # answered once already
-    assert g.check(0, NOW).status == REJECTED
+    assert g.check(0, NOW).status == Status.INPUT_REJECTED
     fut = g.check(NOW + 5 * 10**9, NOW)
     assert fut.accepted and fut.future and "ahead of the node clock" in fut.reason
     # a normal stamp after a bogus future one re-bases the order instead of being dropped forever
     v = g.check(NOW + 1, NOW)
     assert v.accepted and not v.future and "re-based" in v.reason
-    assert g.check(NOW, NOW).status == STAMP_DROPPED
+    assert g.check(NOW, NOW).status == Status.STAMP_DROPPED
 
 
 def test_stamp_gate_replay_warns_once_per_run():
@@ -245,7 +237,7 @@ def test_stamp_gate_replay_warns_once_per_run():
     assert g2.check(NOW, NOW).accepted
     far = g2.check(NOW - 5 * 10**9, NOW)
     near = g2.check(NOW - 10**6, NOW)
-    assert far.status == near.status == STAMP_DROPPED
+    assert far.status == near.status == Status.STAMP_DROPPED
     assert "--restamp" in far.reason and "--restamp" not in near.reason
 
 
@@ -343,7 +335,7 @@ def test_stats_snapshot():
 
 # -- the whole input path: gate, then map (InputPipeline) -------------------------------------------
 
-from wfs_ros.ros.inputs import SUPERSEDED, InputPipeline
+from wfs_ros.ros.inputs import InputPipeline
 
 _stamp_values = st.one_of(
     st.integers(-3, 40).map(lambda k: NOW - 10**9 + k * 10**6),  # around the node clock, with repeats
@@ -374,37 +366,46 @@ def test_pipeline_properties(msgs, policy):
     computed: list[int] = []
     for stamp, (names, pos), superseded in msgs:
         d = pipe.supersede(stamp, NOW, newer_ns=NOW) if superseded else pipe.decide(stamp, NOW, names, pos)
-        assert d.status in (ACCEPTED, CLAMPED, REJECTED, STAMP_DROPPED, DUPLICATE, SUPERSEDED)
+        assert d.status in (
+            Status.OK,
+            Status.INPUT_CLAMPED,
+            Status.INPUT_REJECTED,
+            Status.STAMP_DROPPED,
+            DUPLICATE,
+            Status.SUPERSEDED,
+        )
         if not d.answer:
             assert d.status == DUPLICATE and d.stamp_ns in answered
             continue
         assert d.stamp_ns not in answered or d.stamp_ns <= 0, "a stamp answered twice"
         answered[d.stamp_ns] = d.status
-        passed = d.status in (ACCEPTED, CLAMPED, SUPERSEDED) or (d.status == REJECTED and d.stamp_ns > 0)
+        passed = d.status in (Status.OK, Status.INPUT_CLAMPED, Status.SUPERSEDED) or (
+            d.status == Status.INPUT_REJECTED and d.stamp_ns > 0
+        )
         if passed:  # passed the stamp gate (a positive stamp is only rejected for its contents)
             if computed and d.stamp_ns <= computed[-1]:
                 assert "re-based" in d.reason  # only after a stamp from the future
             computed.append(d.stamp_ns)
         if d.compute:
-            assert not superseded and d.status in (ACCEPTED, CLAMPED)
+            assert not superseded and d.status in (Status.OK, Status.INPUT_CLAMPED)
             assert d.q.shape == (7,) and np.all(np.isfinite(d.q)) and np.all(d.q >= LO) and np.all(d.q <= HI)
             assert d.stamp_ns > 0
-            assert (d.status == CLAMPED) == bool(d.reason and "clamped" in d.reason)
+            assert (d.status == Status.INPUT_CLAMPED) == bool(d.reason and "clamped" in d.reason)
         else:
             assert d.q is None and d.reason
             if superseded:
-                assert d.status in (SUPERSEDED, STAMP_DROPPED, REJECTED)
+                assert d.status in (Status.SUPERSEDED, Status.STAMP_DROPPED, Status.INPUT_REJECTED)
 
 
 def test_pipeline_rejected_contents_use_up_the_stamp():
     pipe = InputPipeline(mapper(), StampGate())
     s = NOW - 10**6
     d = pipe.decide(s, NOW, ["nope"], [0.0])
-    assert d.status == REJECTED and d.answer and "missing" in d.reason
+    assert d.status == Status.INPUT_REJECTED and d.answer and "missing" in d.reason
     again = pipe.decide(s, NOW, list(COORDINATES), list((LO + HI) / 2))
     assert again.status == DUPLICATE and not again.answer  # its one answer was the rejection
     ok = pipe.decide(s + 1, NOW, list(COORDINATES), list((LO + HI) / 2))
-    assert ok.status == ACCEPTED and ok.compute
+    assert ok.status == Status.OK and ok.compute
 
 
 def test_stats_accounting_balances():
@@ -413,7 +414,7 @@ def test_stats_accounting_balances():
         st_.on_receive()
     st_.on_answer("ok", True, latency_s=0.01)
     st_.on_answer("superseded", False)
-    st_.on_not_answered("duplicate_not_answered")
+    st_.on_not_answered(Count.DUPLICATE_NOT_ANSWERED)
     snap = st_.snapshot()
     assert snap["in_flight"] == 2 and snap["not_answered"] == 1
     st_.on_answer("rejected", False)

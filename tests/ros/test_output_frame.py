@@ -124,7 +124,7 @@ def test_express_rotates_vectors_transforms_points_keeps_offsets():
 
 def test_left_arm_joint_names():
     from wfs_ros.conventions import COORDINATES
-    from wfs_ros.ros.inputs import JointMapper, default_joint_map, parse_joint_map
+    from wfs_ros.ros.joints import JointMapper, default_joint_map, parse_joint_map
 
     left = default_joint_map(side="left")
     assert left["elv_angle_l"] == "elv_angle" and left["elv_angle"] == "elv_angle" and "elv_angle_r" not in left

@@ -14,8 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ..conventions import Status
 from .stamps import REPLAY_HINT
-
-DUPLICATES = "duplicate_not_answered"  # the NodeStats count of inputs with an already answered stamp
+from .stats import Count
 
 #: answers that are a problem: a new one since the last report makes the status WARN
 #: (ERROR for an internal error)
@@ -52,7 +51,7 @@ class Diagnostics:
         s = self.stats.snapshot()
         counts = s["counts"]
         new_bad = {k: counts.get(k, 0) - self._last.get(k, 0) for k in BAD_STATUSES}
-        new_dup = counts.get(DUPLICATES, 0) - self._last.get(DUPLICATES, 0)
+        new_dup = counts.get(Count.DUPLICATE_NOT_ANSWERED, 0) - self._last.get(Count.DUPLICATE_NOT_ANSWERED, 0)
         self._last = dict(counts)
         st = DiagnosticStatus(name=self.name, hardware_id=self.hardware_id)
         if new_bad[Status.INTERNAL_ERROR]:

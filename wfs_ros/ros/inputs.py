@@ -27,44 +27,8 @@ from typing import Any
 import numpy as np
 
 from ..conventions import Status
-from .joints import OUT_OF_RANGE_POLICIES, SIDE_SUFFIX, InputResult, JointMapper, default_joint_map, parse_joint_map
-from .stamps import DUPLICATE, FUTURE_TOLERANCE_S, REPLAY_HINT, StampGate, StampMemory, StampVerdict, stamp_to_ns
-from .stats import NodeStats
-
-# input statuses
-ACCEPTED = Status.OK
-CLAMPED = Status.INPUT_CLAMPED
-REJECTED = Status.INPUT_REJECTED
-STAMP_DROPPED = Status.STAMP_DROPPED  # out of order: answered once with this status
-SUPERSEDED = Status.SUPERSEDED  # answered without computation: a newer message arrived first
-INPUT_STATUSES = (ACCEPTED, CLAMPED, REJECTED, STAMP_DROPPED, DUPLICATE)
-
-__all__ = [
-    "ACCEPTED",
-    "CLAMPED",
-    "REJECTED",
-    "STAMP_DROPPED",
-    "DUPLICATE",
-    "INPUT_STATUSES",
-    "OUT_OF_RANGE_POLICIES",
-    "FUTURE_TOLERANCE_S",
-    "REPLAY_HINT",
-    "InputResult",
-    "StampVerdict",
-    "JointMapper",
-    "StampGate",
-    "StampMemory",
-    "LatestSlot",
-    "CopyFilter",
-    "NodeStats",
-    "parse_joint_map",
-    "default_joint_map",
-    "SIDE_SUFFIX",
-    "stamp_to_ns",
-    "Decision",
-    "InputPipeline",
-    "SUPERSEDED",
-]
+from .joints import JointMapper
+from .stamps import DUPLICATE, StampGate, StampVerdict
 
 
 @dataclass(frozen=True)
@@ -72,9 +36,9 @@ class Decision:
     """What the node does with one message (:class:`InputPipeline`)."""
 
     stamp_ns: int
-    status: str  # ACCEPTED | CLAMPED | REJECTED | STAMP_DROPPED | DUPLICATE | SUPERSEDED
+    status: str  # Status OK | INPUT_CLAMPED | INPUT_REJECTED | STAMP_DROPPED | SUPERSEDED, or DUPLICATE
     reason: str = ""
-    q: np.ndarray | None = None  # the posture to compute (ACCEPTED / CLAMPED only)
+    q: np.ndarray | None = None  # the posture to compute (OK / INPUT_CLAMPED only)
     future: bool = False
     warn: bool = False  # a duplicate the node reports in its log (StampVerdict.warn)
 
@@ -99,7 +63,7 @@ class InputPipeline:
         try:
             s = int(stamp_ns)
         except Exception as exc:  # noqa: BLE001 - an unreadable stamp is a rejection
-            return 0, StampVerdict(REJECTED, f"invalid stamp: {type(exc).__name__}: {exc}")
+            return 0, StampVerdict(Status.INPUT_REJECTED, f"invalid stamp: {type(exc).__name__}: {exc}")
         return s, self.gate.check(s, now_ns)
 
     def decide(self, stamp_ns: Any, now_ns: int, names: Any, positions: Any) -> Decision:
@@ -111,10 +75,12 @@ class InputPipeline:
             r = self.mapper.map(names, positions)
             notes = "; ".join(x for x in (v.reason, r.reason if r.clamped else "") if x)
             if not r.ok:
-                return Decision(s, REJECTED, "; ".join(x for x in (r.reason, v.reason) if x), future=v.future)
+                return Decision(
+                    s, Status.INPUT_REJECTED, "; ".join(x for x in (r.reason, v.reason) if x), future=v.future
+                )
             return Decision(s, r.status, notes, q=r.q, future=v.future)
         except Exception as exc:  # noqa: BLE001 - a decision, never an exception
-            return Decision(0, REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
+            return Decision(0, Status.INPUT_REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
 
     def supersede(self, stamp_ns: Any, now_ns: int, newer_ns: int) -> Decision:
         """A message replaced by a newer one before its cycle: gate only (its contents are not read)."""
@@ -124,13 +90,13 @@ class InputPipeline:
                 return Decision(s, v.status, v.reason, warn=v.warn)
             return Decision(
                 s,
-                SUPERSEDED,
+                Status.SUPERSEDED,
                 f"superseded by a newer joint state (stamp {newer_ns} ns) before it "
                 "could be processed" + (f"; {v.reason}" if v.reason else ""),
                 future=v.future,
             )
         except Exception as exc:  # noqa: BLE001 - a decision, never an exception
-            return Decision(0, REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
+            return Decision(0, Status.INPUT_REJECTED, f"malformed message: {type(exc).__name__}: {exc}")
 
 
 class LatestSlot:

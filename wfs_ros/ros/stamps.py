@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..conventions import Status
+from .stats import Count
 
 DUPLICATE = "duplicate"  # a stamp already answered: not answered again (no message status)
 FUTURE_TOLERANCE_S = 1.0  # default: stamps further ahead of the node clock are reported
@@ -179,7 +180,7 @@ class StampGate:
                 f"input stamp {s} ns was already answered, so it is not answered again (each stamp gets one "
                 f"answer): if these are recorded stamps played a second time, no answers will follow; "
                 f"{REPLAY_HINT} ({self.duplicates} duplicate input(s) so far; counted in the diagnostics as "
-                "duplicate_not_answered)",
+                f"{Count.DUPLICATE_NOT_ANSWERED})",
                 warn=True,
             )
         return StampVerdict(DUPLICATE, f"duplicate stamp {s} ns (already answered)")

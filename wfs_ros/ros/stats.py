@@ -2,7 +2,7 @@
 
 Accounting (:class:`NodeStats`): every received message ends as exactly one of *answered*
 (one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
-stamp: counted as ``duplicate_not_answered``); ``in_flight = received - answered -
+stamp: counted as :attr:`Count.DUPLICATE_NOT_ANSWERED`); ``in_flight = received - answered -
 not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
 arrived during one cycle, the gate remembers ``memory`` stamps (8 bytes each), the windows are fixed-size.
 """
@@ -13,8 +13,31 @@ import math
 import threading
 import time
 from collections import deque
+from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..core.force_analysis import ForceStatus
+
+
+class Count(StrEnum):
+    """Names of the :class:`NodeStats` counts that are not answers (answers count under their
+    ``Status``); the diagnostics report each as ``count_<name>``."""
+
+    DUPLICATE_NOT_ANSWERED = "duplicate_not_answered"  # inputs whose stamp was answered already
+    FUTURE_STAMP = "future_stamp"  # inputs stamped more than future_stamp_tolerance ahead of the node clock
+    COLD_RESTART = "cold_restart"  # a failed cycle: the next one starts cold with a new LP backend
+    FORCE_NOT_MATCHED = "force_not_matched"  # no hand wrench matched to the cycle's joint state
+    FORCE_ERROR = "force_error"  # the force analysis raised
+    UNCONSTRAINED_FAILED = "unconstrained_failed"  # the optional unconstrained polytope failed
+    POSE_INVALID_RECEIVED = "pose_invalid_received"  # thorax poses rejected on arrival
+
+
+def force_count(status: ForceStatus) -> str:
+    """The count of the force analyses that ended with ``status`` (``force_ok``, ``force_outside``, ...)."""
+    return f"force_{status}"
 
 
 class NodeStats:
@@ -47,7 +70,7 @@ class NodeStats:
             self._trim(self._rx, now)
 
     def count(self, status: str, n: int = 1) -> None:
-        """A count that is not an answer (e.g. ``future_stamp``, ``recovered``)."""
+        """A count that is not an answer (a :class:`Count` or :func:`force_count` name)."""
         with self._lock:
             self.counts[status] = self.counts.get(status, 0) + n
 
