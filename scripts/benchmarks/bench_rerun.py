@@ -29,7 +29,8 @@ from wfs_ros.conventions import TOL
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.problem import WFSOptions
 from wfs_ros.models import load_model
-from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink, RerunWorker
+from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink
+from wfs_ros.sinks.rerun_worker import RerunWorker
 
 from common import machine_info, pct, write_json
 

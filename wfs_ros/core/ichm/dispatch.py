@@ -8,9 +8,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ...lp.base import INFEASIBLE, LPBackend
+from ...lp.base import LPBackend, LPStatus
 from ..basis import BasisSet, basis_from_status, dual_tables, seed_points
-from ..kernels.simplex import OPTIMAL, solve_batch
+from ..kernels.simplex import SimplexStatus, solve_batch
 from ..problem import LPData
 from ..standard_form import StandardForm
 from .store import BasisStore
@@ -76,7 +76,7 @@ class LPDispatch:
         )
         self.pivot_count += int(piv.sum())
         self.lp_count += len(N)
-        ok = st == OPTIMAL
+        ok = st == SimplexStatus.OPTIMAL
         if ok.any():  # the point must satisfy the rows, not only the basis' factorisation
             res = 1e-9 * sf.scale
             if sf.n_eq:
@@ -101,7 +101,7 @@ class LPDispatch:
         self.backend_lps += 1
         sol = self.backend.maximize(c, want_basis=self.bases is not None)
         if not sol.ok or sol.x is None:
-            raise LPFailure(f"LP {sol.status}: {sol.detail}", infeasible=sol.status == INFEASIBLE)
+            raise LPFailure(f"LP {sol.status}: {sol.detail}", infeasible=sol.status == LPStatus.INFEASIBLE)
         t = np.asarray(sol.x, float)
         F = lp.force(t)
         sup, bid = float(c @ F), -1
