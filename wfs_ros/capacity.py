@@ -83,8 +83,8 @@ def _unit_rows(directions) -> np.ndarray:
 
 def _exact_index(msg, U: np.ndarray) -> np.ndarray:
     """Per row of ``U``, the index of the answer's configured direction it is (-1: none)."""
-    D = np.asarray(msg.directions, dtype=float).reshape(-1, 3)
-    caps = np.asarray(msg.capacities, dtype=float)
+    D = np.asarray(getattr(msg, "directions", ()), dtype=float).reshape(-1, 3)
+    caps = np.asarray(getattr(msg, "capacities", ()), dtype=float)
     if not len(D) or len(caps) != len(D) or not bool(getattr(msg, "capacities_exact", False)):
         return np.full(len(U), -1)
     Dn = D / np.maximum(np.linalg.norm(D, axis=1), 1e-300)[:, None]
@@ -114,7 +114,7 @@ def capacities_along(msg, directions, origin=None) -> np.ndarray:
             out = lam.min(axis=1)
     if origin is None:
         i = _exact_index(msg, U)
-        caps = np.asarray(msg.capacities, dtype=float)
+        caps = np.asarray(getattr(msg, "capacities", ()), dtype=float)
         out = np.where(i >= 0, caps[np.maximum(i, 0)] if len(caps) else math.nan, out)
     return out
 

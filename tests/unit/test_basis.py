@@ -87,7 +87,7 @@ def test_bound_of_an_optimal_basis_is_the_exact_support(arm, mode):
     P, r = len(N), sf.rows.shape[0]
     T, B, U, Y, bound, status, _ = solve_batch(
         sf, N, np.tile(b.basic, (P, 1)), np.tile(b.upper[: lp.m], (P, 1)), 500, 1e-7 * sf.scale,
-        np.zeros((P, r, r)), np.zeros(P, bool),
+        np.zeros((P, r, r)), np.zeros(P, bool), 2,
     )  # fmt: skip
     assert np.all(status == SimplexStatus.OPTIMAL)
     tables = dual_tables(sf, Y)

@@ -1,10 +1,14 @@
-"""The ICHM's time budget on the synthetic arm: a cut run is an honest iteration-cap polytope
-(a real inner polytope, a rigorous tolerance bound) and later warm cycles finish the work.
+"""The ICHM's deadline and preemption on the synthetic arm: a cut run is an honest
+iteration-cap polytope (a real inner polytope, a rigorous tolerance bound) and later warm cycles
+finish the work.
 
 A budget of 1 ns is spent before the first LP batch ends, so every run solves exactly its
-first batch: the tests do not depend on the machine's speed."""
+first batch, and preemption is driven by a counter: the tests do not depend on the machine's
+speed."""
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import pytest
@@ -25,10 +29,10 @@ def _dirs(n, seed):
     return d / np.linalg.norm(d, axis=1)[:, None]
 
 
-def _check_honest_cut(res, lp, tol):
+def _check_honest_cut(res, lp, tol, why="time budget reached"):
     """Inner polytope of real optima, outer bound and tol_reached consistent with exact LPs."""
     assert res.status == "iteration_cap" and res.budget_cut, res.detail
-    assert "time budget reached" in res.detail
+    assert why in res.detail
     assert len(res.vertices) >= 4
     assert np.isfinite(res.tol_reached) and res.tol_reached > tol
     # every vertex is the force of feasible tensions
@@ -56,7 +60,7 @@ def test_a_spent_budget_gives_an_honest_iteration_cap_polytope(arm, mode):
     lp = build_lp(arm.state(np.full(7, 0.2)), opts)
     full = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0))
     assert full.status == "ok"
-    cut = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0, time_budget=TINY))
+    cut = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0), deadline=time.perf_counter() + TINY)
     assert cut.lp_count < full.lp_count
     _check_honest_cut(cut, lp, 1.0)
     add_gh_quantities(cut, lp, opts.ratio_cc, opts.ratio_ap)
@@ -71,8 +75,58 @@ def test_a_deadline_in_the_past_still_solves_one_batch(arm):
 
 def test_a_generous_budget_converges(arm):
     lp = build_lp(arm.state(np.full(7, -0.3)), WFSOptions())
-    res = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0, time_budget=60.0))
+    res = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0), deadline=time.perf_counter() + 60.0)
     assert res.status == "ok" and not res.budget_cut and res.tol_reached <= 1.0
+
+
+class Preempt:
+    """True from its ``after``-th call on (counts its calls)."""
+
+    def __init__(self, after: int):
+        self.after, self.calls = after, 0
+
+    def __call__(self) -> bool:
+        self.calls += 1
+        return self.calls > self.after
+
+
+@pytest.mark.parametrize("after", [0, 2])
+def test_preempt_cuts_between_batches_with_an_honest_polytope(arm, after):
+    """A newer input stops the run at the next batch boundary: zero or a few batches, each
+    within the preempt batch size, and the polytope says how tight it is."""
+    lp = build_lp(arm.state(np.full(7, 0.2)), WFSOptions())
+    full = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0))
+    stop = Preempt(after)
+    cut = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0), preempt=stop)
+    assert stop.calls == after + 1 and cut.preempted and cut.lp_count < full.lp_count
+    _check_honest_cut(cut, lp, 1.0, why="a newer input arrived")
+
+
+def test_preempt_that_never_fires_converges(arm):
+    lp = build_lp(arm.state(np.full(7, 0.2)), WFSOptions())
+    stop = Preempt(10**9)
+    res = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0), preempt=stop)
+    assert res.status == "ok" and not res.budget_cut and not res.preempted and stop.calls > 1
+
+
+def test_preempted_cycles_go_on_refining_and_capacities_stay_exact(arm):
+    """Every polytope cut after one batch: the exact capacities do not depend on it (a cold LP at
+    the posture), and the cut polytopes converge over the cycles."""
+    from wfs_ros.conventions import NAMED_DIRECTIONS
+    from wfs_ros.core.exact import ray_lp
+
+    eng = CapacityEngine(arm, WFSOptions())
+    q = np.full(7, 0.25)
+    lp = build_lp(arm.state(q), WFSOptions())
+    cold = [ray_lp(lp, u)[0] for u in NAMED_DIRECTIONS.values()]
+    for i in range(40):
+        cyc = eng.capacities(q)
+        np.testing.assert_allclose(list(cyc.named.values()), cold, rtol=1e-8, atol=1e-8)
+        res = eng.refine(cyc, preempt=Preempt(1))
+        assert res.ok and res.warm == (i > 0)
+        if res.status == "ok":
+            break
+    assert res.status == "ok" and i > 1
 
 
 def test_cut_cycles_go_on_refining_until_converged(arm):
@@ -121,9 +175,11 @@ def test_cut_cycles_along_a_motion_stay_valid_and_converge(arm):
 def test_budget_settings_are_validated():
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError):
-            ICHMSettings(time_budget=bad)
+            ICHMSettings(preempt_batch=bad)
         with pytest.raises(ValueError):
             WFSOptions(time_budget=bad)
+    with pytest.raises(ValueError):
+        ICHMSettings(preempt_batch=0.0)
     with pytest.raises(ValueError):
         ICHMSettings(budget_batch=0)
 
@@ -132,9 +188,9 @@ def test_the_node_parameter_sets_the_budget():
     from wfs_ros.ros.params import PARAMETERS, build_runtime_config
 
     v = {p.name: p.default for p in PARAMETERS}
-    assert build_runtime_config(v).options.time_budget == 0.008  # 8 of the 10 ms of a 100 Hz cycle
-    v["time_budget"] = 0.0
-    assert build_runtime_config(v).options.time_budget == 0.0
+    assert build_runtime_config(v).options.time_budget == 0.0  # the next input preempts the polytope
+    v["time_budget"] = 0.008
+    assert build_runtime_config(v).options.time_budget == 0.008
     v["time_budget"] = -1.0
     with pytest.raises(ValueError):
         build_runtime_config(v)

@@ -49,6 +49,7 @@ def _run(lp, N, basic, upper, max_iter=500):
         1e-7 * sf.scale,
         np.zeros((P, r, r)),
         np.zeros(P, bool),
+        2,
     )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .kernels import bounds as _kernels
@@ -81,6 +82,7 @@ def seed_points(sf: StandardForm, bases: BasisSet, gap_tol: float) -> SeedPoints
         1e-7 * sf.scale,
         1e-9 * sf.scale,
         float(gap_tol),
+        numba.get_num_threads() if len(bases) >= 32 else 1,
     )
     return SeedPoints(keep, tensions, forces, tables, gap)
 

@@ -22,10 +22,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..lp import make_backend
-from ..lp.base import INFEASIBLE, LPBackend
+from ..lp.base import LPBackend, LPStatus
 from .basis import basis_from_status
 from .kernels.lines import plane_of, solve_lines
-from .kernels.simplex import OPTIMAL
+from .kernels.simplex import SimplexStatus
 from .problem import LPData
 from .standard_form import standard_form
 
@@ -122,7 +122,7 @@ class CapacityLPs:
             out.pivots += int(piv.sum())
             for j, i in enumerate(warm):
                 bd = max(float(bound[j]), float(val[j]))
-                if st[j] == OPTIMAL and bd - val[j] <= self.tol:
+                if st[j] == SimplexStatus.OPTIMAL and bd - val[j] <= self.tol:
                     self._slots[keys[i]] = _Slot(basic[j].copy(), upper[j].copy())
                     out.values[i], out.bounds[i], out.tensions[i], out.exact[i] = val[j], bd, T[j], True
         for k in np.flatnonzero(~out.exact).tolist():
@@ -144,7 +144,7 @@ class CapacityLPs:
         if not sol.ok or sol.x is None:
             self._slots.pop(key, None)
             self._backends.pop(key, None)  # no solver state survives a failure
-            if sol.status == INFEASIBLE:
+            if sol.status == LPStatus.INFEASIBLE:
                 out.infeasible.add(i)
                 out.reasons[i] = "no feasible force on this line"
             else:

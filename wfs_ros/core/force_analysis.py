@@ -133,15 +133,15 @@ class ForceAnalyzer:
         t0 = time.perf_counter()
         F = np.asarray(force, dtype=float).reshape(-1)
         if F.shape != (3,) or not np.all(np.isfinite(F)):
-            out = not_analysed(BAD_FORCE, f"hand force must be 3 finite numbers, got {F.tolist()}")
+            out = not_analysed(ForceStatus.BAD_FORCE, f"hand force must be 3 finite numbers, got {F.tolist()}")
         else:
-            out = ForceAnalysis(OK, "", applied_force=F.copy())
+            out = ForceAnalysis(ForceStatus.OK, "", applied_force=F.copy())
             size = float(np.linalg.norm(F))
             if math.isfinite(capacity):
                 out.utilization = size / capacity if capacity > 0 else (0.0 if size == 0 else math.inf)
                 out.force_margin = float(capacity - size)
             if math.isfinite(capacity) and size > capacity + self.force_tol + 1e-6 * size:
-                out.status = OUTSIDE
+                out.status = ForceStatus.OUTSIDE
                 out.text = (
                     f"the force is outside the feasible set: {size - capacity:.3g} N beyond the capacity "
                     "along its direction; no muscle tensions produce it"

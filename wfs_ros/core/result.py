@@ -15,9 +15,6 @@ if TYPE_CHECKING:
     from .basis import BasisSet
     from .problem import LPData, WFSOptions
 
-# Leftover for wfs_ros/core/engine.py until it imports ``Status`` from ``wfs_ros.conventions``.
-OK = Status.OK
-
 
 def _rows(k: int = 3) -> Any:
     return field(default_factory=lambda: np.zeros((0, k)))

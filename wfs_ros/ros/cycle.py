@@ -39,7 +39,7 @@ from std_msgs.msg import Header
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
-from ..core.force_analysis import ForceAnalyzer, not_analysed
+from ..core.force_analysis import ForceAnalyzer, ForceStatus, not_analysed
 from ..sinks.rerun_sink import CycleInfo
 from .convert import (
     PolytopeFaces,
@@ -57,7 +57,7 @@ from .frames import OutputFrame, PoseBuffer, express, resolve
 from .inputs import Decision, InputPipeline, LatestSlot
 from .params import RuntimeConfig
 from .stamps import DUPLICATE, stamp_to_ns
-from .stats import NodeStats
+from .stats import Count, NodeStats, force_count
 from .wrench import WrenchBuffer
 
 
@@ -344,12 +344,12 @@ class CycleWorker:
     def _not_computed(self, d, cfg, item, clear_marker=False) -> None:
         """Answer (or, for a duplicate, count) a decision that is not computed."""
         if d.status == DUPLICATE:
-            self.stats.on_not_answered("duplicate_not_answered")
+            self.stats.on_not_answered(Count.DUPLICATE_NOT_ANSWERED)
             if d.warn:  # the first of a run (the input layer limits how often)
                 self.log.warning(d.reason)
             return
         if d.future:
-            self.stats.count("future_stamp")
+            self.stats.count(Count.FUTURE_STAMP)
         if d.status != Status.SUPERSEDED:
             self.log.warning(f"input {d.status}: {d.reason}", throttle_duration_sec=5.0)
         self._status(max(d.stamp_ns, 0), d.status, d.reason, cfg, item, clear_marker=clear_marker)
@@ -358,7 +358,7 @@ class CycleWorker:
         """After a failed cycle: the next cycle starts cold, with new LP backends (no solver
         state survives; a genuinely infeasible posture costs one backend construction)."""
         self.engine.recover()
-        self.stats.count("cold_restart")
+        self.stats.count(Count.COLD_RESTART)
 
     # -- step 1: decide
     def _decide(self, item: Item, cfg: RuntimeConfig) -> Job | None:
@@ -375,7 +375,7 @@ class CycleWorker:
                 self._not_computed(d, cfg, item, clear_marker=d.status == Status.INPUT_REJECTED)
                 return None
             if d.future:
-                self.stats.count("future_stamp")
+                self.stats.count(Count.FUTURE_STAMP)
                 self.log.warning(d.reason, throttle_duration_sec=5.0)
             pose = resolve(stamp, cfg, self.poses)
             if pose.frame is None:  # stale or invalid thorax pose: its status, not computed
@@ -477,7 +477,7 @@ class CycleWorker:
             frames[cfg.base_frame] = frame.thorax.R.T  # F_thorax = R^T F_base
         match = self.wrenches.match(stamp, cfg.wrench_tolerance_s, frames, cfg.future_tolerance_s)
         if not match.ok:
-            self.stats.count("force_not_matched")
+            self.stats.count(Count.FORCE_NOT_MATCHED)
             return None, match.reason
         return np.asarray(match.force, float), ""
 
@@ -488,12 +488,14 @@ class CycleWorker:
         try:
             cap = cyc.extra.get("force", math.nan) if size > 0 else math.nan
             fa = self.analyzer.analyse_at(cyc.lp, force, cap, cfg.options)
-            self.stats.count(f"force_{fa.status}")
+            self.stats.count(force_count(fa.status))
             return fa
         except Exception as exc:  # noqa: BLE001 - NaN force fields with the reason, never a lost answer
             self.analyzer.reset()
-            self.stats.count("force_error")
-            return not_analysed("solver_failure", f"force analysis failed: {type(exc).__name__}: {exc}", force)
+            self.stats.count(Count.FORCE_ERROR)
+            return not_analysed(
+                ForceStatus.SOLVER_FAILURE, f"force analysis failed: {type(exc).__name__}: {exc}", force
+            )
         finally:
             self.stats.on_stage("force", time.perf_counter() - t0)
 
@@ -584,7 +586,7 @@ class CycleWorker:
                 free = self.free_engine.compute(cyc.q).result
             except Exception as exc:  # noqa: BLE001 - a visualisation extra: logged, never an answer
                 self.free_engine.reset()
-                self.stats.count("unconstrained_failed")
+                self.stats.count(Count.UNCONSTRAINED_FAILED)
                 self.log.error(f"unconstrained polytope: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
             self.stats.on_stage("unconstrained", time.perf_counter() - t0)
         self.rerun.submit(
@@ -604,4 +606,4 @@ def _cut_kind(res) -> int:
     return 2 if res.preempted else 1
 
 
-_POLYTOPE_COUNT = {0: "polytope_final", 1: "polytope_budget_cut", 2: "polytope_preempted"}
+_POLYTOPE_COUNT = {0: Count.POLYTOPE_FINAL, 1: Count.POLYTOPE_BUDGET_CUT, 2: Count.POLYTOPE_PREEMPTED}

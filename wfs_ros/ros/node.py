@@ -44,7 +44,7 @@ from .loop import spin, take
 from .params import StartupError
 from .service import answer_max_force
 from .stamps import StampGate
-from .stats import NodeStats
+from .stats import Count, NodeStats
 from .wrench import WrenchBuffer
 
 
@@ -175,7 +175,7 @@ class WFSNode(Node):
         try:
             reason = self.poses.add_msg(msg)
             if reason:
-                self.stats.count("pose_invalid_received")
+                self.stats.count(Count.POSE_INVALID_RECEIVED)
                 self.get_logger().warning(f"thorax pose: {reason}", throttle_duration_sec=5.0)
         except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"thorax pose callback: {type(exc).__name__}: {exc}")

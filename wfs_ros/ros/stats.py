@@ -33,6 +33,9 @@ class Count(StrEnum):
     FORCE_ERROR = "force_error"  # the force analysis raised
     UNCONSTRAINED_FAILED = "unconstrained_failed"  # the optional unconstrained polytope failed
     POSE_INVALID_RECEIVED = "pose_invalid_received"  # thorax poses rejected on arrival
+    POLYTOPE_FINAL = "polytope_final"  # polytopes refined to the tolerance (or failed: their status)
+    POLYTOPE_BUDGET_CUT = "polytope_budget_cut"  # polytopes cut by the time budget
+    POLYTOPE_PREEMPTED = "polytope_preempted"  # polytopes cut because a newer input was due
 
 
 def force_count(status: ForceStatus) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from ...lp.base import LPBackend, LPStatus
@@ -73,6 +74,7 @@ class LPDispatch:
             1e-7 * sf.scale,
             inverses,
             bases.has_inverse[start],
+            numba.get_num_threads() if len(N) >= 8 else 1,
         )
         self.pivot_count += int(piv.sum())
         self.lp_count += len(N)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 class FaceBoundsQuery(NamedTuple):
@@ -102,23 +102,40 @@ def support_bounds(sf, tables, directions):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, nogil=True)
-def seed_points(sf, basic, upper, directions, box_eps, residual_tol, gap_tol):  # pragma: no cover
+@njit(cache=True, nogil=True, parallel=True)
+def seed_points(sf, basic, upper, directions, box_eps, residual_tol, gap_tol, chunks):  # pragma: no cover
     """Per basis (``basic[k]``, ``upper[k]``): its primal point, whether it is feasible (within
     ``box_eps`` of the box, ``residual_tol`` of the rows) and within ``gap_tol`` of the support
-    along ``directions[k]`` by its own dual bound, and its dual table.
+    along ``directions[k]`` by its own dual bound, and its dual table.  The bases run in
+    ``chunks`` parts (one per numba thread).
 
     Returns ``(keep (K,), tensions (K, m), forces (K, 3), tables (K, r + m, 3), gap (K,))``;
     ``gap`` is the bound minus the point's value along the direction (inf where infeasible)."""
-    A, rhs, n_eq = sf.rows, sf.rhs, sf.n_eq
-    force_map, force_offset, t_lo, t_hi = sf.force_map, sf.force_offset, sf.t_lo, sf.t_hi
     K, r = basic.shape
-    m = t_lo.shape[0]
+    m = sf.t_lo.shape[0]
     keep = np.zeros(K, np.bool_)
     gap = np.full(K, np.inf)
     T = np.zeros((K, m))
     forces = np.zeros((K, 3))
     tables = np.zeros((K, r + m, 3))
+    chunks = max(1, min(K, chunks))
+    for c in prange(chunks):
+        _seed_chunk(
+            sf, basic, upper, directions, box_eps, residual_tol, gap_tol, c * K // chunks, (c + 1) * K // chunks,
+            keep, T, forces, tables, gap,
+        )  # fmt: skip
+    return keep, T, forces, tables, gap
+
+
+@njit(cache=True, nogil=True)
+def _seed_chunk(
+    sf, basic, upper, directions, box_eps, residual_tol, gap_tol, lo, hi, keep, T, forces, tables, gap
+):  # pragma: no cover - compiled
+    """:func:`seed_points` of the bases ``lo`` to ``hi`` (exclusive), with its own scratch."""
+    A, rhs, n_eq = sf.rows, sf.rhs, sf.n_eq
+    force_map, force_offset, t_lo, t_hi = sf.force_map, sf.force_offset, sf.t_lo, sf.t_hi
+    r = basic.shape[1]
+    m = t_lo.shape[0]
     is_basic = np.zeros(m + r, np.bool_)
     cols = np.empty(r, np.int64)  # basic tensions
     tight = np.empty(r, np.int64)  # rows whose activity is non-basic (at its bound)
@@ -129,7 +146,7 @@ def seed_points(sf, basic, upper, directions, box_eps, residual_tol, gap_tol):  
     duals = np.empty(r)
     reduced = np.empty(m)
     t = np.empty(m)
-    for k in range(K):
+    for k in range(lo, hi):
         is_basic[:] = False
         for i in range(r):
             is_basic[basic[k, i]] = True
@@ -270,7 +287,6 @@ def seed_points(sf, basic, upper, directions, box_eps, residual_tol, gap_tol):  
         ubd = basis_bound(sf, tables, k, c0, c1, c2, duals, reduced)
         gap[k] = ubd - (c0 * forces[k, 0] + c1 * forces[k, 1] + c2 * forces[k, 2])
         keep[k] = gap[k] <= gap_tol
-    return keep, T, forces, tables, gap
 
 
 @njit(cache=True, nogil=True, inline="always")

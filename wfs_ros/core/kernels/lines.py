@@ -4,7 +4,7 @@ For each direction ``u`` (with ``W`` an orthonormal basis of its normal plane) t
 standard form gets two equality rows ``W^T F(t) = 0`` after its equality rows, and the simplex
 maximises ``u . F(t)`` from the direction's own stored basis; a start whose point violates a
 bound first goes through :func:`~.simplex.phase_one`.  ``prange`` runs the directions on the
-threads numba is set to use (each with its own scratch).
+threads numba is set to use.
 """
 
 from __future__ import annotations
@@ -13,7 +13,10 @@ import numpy as np
 from numba import njit, prange
 
 from ..standard_form import StandardForm
-from .simplex import BAD_START, OPTIMAL, SimplexScratch, phase_one, solve_one
+from .simplex import SimplexScratch, SimplexStatus, phase_one, solve_one
+
+_OPTIMAL = int(SimplexStatus.OPTIMAL)
+_BAD_START = int(SimplexStatus.BAD_START)
 
 
 @njit(cache=True, nogil=True)
@@ -87,7 +90,7 @@ def solve_lines(sf, directions, basic, upper, max_pivots, feas_tol, res_tol):  #
     value = np.full(P, np.nan)
     bound = np.full(P, np.inf)
     tensions = np.zeros((P, m))
-    status = np.full(P, BAD_START, np.int64)
+    status = np.full(P, _BAD_START, np.int64)
     pivots = np.zeros(P, np.int64)
     for p in prange(P):
         lf = line_form(sf, plane_of(directions[p]))
@@ -109,7 +112,7 @@ def solve_lines(sf, directions, basic, upper, max_pivots, feas_tol, res_tol):  #
             up[j] = upper[p, j]
         bp = basic[p]
         st, it1 = phase_one(lf, bp, up, max_pivots, feas_tol, scratch)
-        if st != OPTIMAL:
+        if st != _OPTIMAL:
             status[p] = st
             pivots[p] = it1
             continue
@@ -128,14 +131,14 @@ def solve_lines(sf, directions, basic, upper, max_pivots, feas_tol, res_tol):  #
             v += cost[j] * t
             upper[p, j] = up[j] and scratch.position[j] < 0
         value[p] = v
-        if st == OPTIMAL:  # the clipped point must meet the rows, not only the factorisation
+        if st == _OPTIMAL:  # the clipped point must meet the rows, not only the factorisation
             R, b = lf.rows, lf.rhs
             for i in range(r + 2):
                 acc = 0.0
                 for j in range(m):
                     acc += R[i, j] * tensions[p, j]
                 if (i < lf.n_eq and abs(acc - b[i]) > res_tol) or (i >= lf.n_eq and acc - b[i] > res_tol):
-                    st = BAD_START
+                    st = _BAD_START
                     break
         status[p] = st
     return value, bound, tensions, status, pivots

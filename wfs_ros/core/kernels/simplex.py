@@ -18,7 +18,7 @@ from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 class SimplexStatus(IntEnum):
@@ -240,9 +240,9 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
     """Primal phase 1 from a basis whose point violates bounds: pivots that reduce the sum of
     the basic variables' bound violations (each infeasible variable leaves at the bound it
     reaches) until the point is feasible.  ``basic`` and ``upper`` are updated in place and
-    ``scratch.inverse`` holds the final basis' inverse.  Returns ``(status, pivots)``: OPTIMAL
-    once feasible, else BAD_START (no improving pivot: infeasible, or numerical trouble),
-    SINGULAR or ITERATION_LIMIT."""
+    ``scratch.inverse`` holds the final basis' inverse.  Returns ``(status, pivots)``: _OPTIMAL
+    once feasible, else _BAD_START (no improving pivot: infeasible, or numerical trouble),
+    _SINGULAR or _ITERATION_LIMIT."""
     rows, z_lo, z_hi = sf.rows, sf.z_lo, sf.z_hi
     z, position, inverse = scratch.z, scratch.position, scratch.inverse
     duals, column = scratch.duals, scratch.column
@@ -250,7 +250,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
     nz = m + r
     _place(sf, basic, upper, scratch)
     if not _factor(rows, basic, inverse, scratch.factor):
-        return SINGULAR, 0
+        return _SINGULAR, 0
     _basic_values(rows, basic, position, z, inverse, scratch.rhs)
     d = np.zeros(r)
     since_factor = 0
@@ -269,7 +269,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
             else:
                 d[i] = 0.0
         if not infeasible:
-            return OPTIMAL, it
+            return _OPTIMAL, it
         for k in range(r):  # y = d^T B^-1
             acc = 0.0
             for i in range(r):
@@ -295,7 +295,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
                 if score > best:
                     best, enter = score, j
         if enter < 0:
-            return BAD_START, it
+            return _BAD_START, it
         sigma = -1.0 if upper[enter] else 1.0
         wmax = 0.0
         for i in range(r):
@@ -339,7 +339,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
             if th < theta - 1e-12 or (th <= theta + 1e-12 and leave >= 0 and abs(delta) > lw):
                 theta, leave, leave_up, lw = th, i, hit_up, abs(delta)
         if not np.isfinite(theta):
-            return BAD_START, it
+            return _BAD_START, it
         degenerate = degenerate + 1 if theta <= 1e-12 else 0
         for i in range(r):
             z[basic[i]] -= sigma * theta * column[i]
@@ -359,7 +359,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
         since_factor += 1
         if since_factor >= REFACTOR_EVERY:
             if not _factor(rows, basic, inverse, scratch.factor):
-                return SINGULAR, it + 1
+                return _SINGULAR, it + 1
             _basic_values(rows, basic, position, z, inverse, scratch.rhs)
             since_factor = 0
         else:
@@ -372,7 +372,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
                     for k in range(r):
                         inverse[i, k] -= f * inverse[leave, k]
         it += 1
-    return ITERATION_LIMIT, it
+    return _ITERATION_LIMIT, it
 
 
 @njit(cache=True, nogil=True)
@@ -510,13 +510,14 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
     return status, bound, it
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def solve_batch(
-    sf, directions, start_basic, start_upper, max_pivots, feas_tol, inverses, have_inverse
+    sf, directions, start_basic, start_upper, max_pivots, feas_tol, inverses, have_inverse, chunks
 ):  # pragma: no cover
     """LPs ``max directions[p] . F(t)``, each from the basis (``start_basic[p]``,
     ``start_upper[p]``) whose inverse is ``inverses[p]`` where ``have_inverse[p]`` (otherwise
-    factorised).  ``inverses`` is overwritten with the final bases' inverses.
+    factorised).  ``inverses`` is overwritten with the final bases' inverses.  The LPs run in
+    ``chunks`` parts (one per thread: ``numba.get_num_threads()``), each with its own scratch.
 
     Returns ``(tensions, basic, upper, dual_maps, bound, status, pivots)``: tensions (clipped to
     their bounds), the final bases, their dual maps ``n -> y`` (``dual_maps[p]`` is ``r x 3``,
@@ -533,46 +534,48 @@ def solve_batch(
     bound = np.full(P, np.inf)
     status = np.zeros(P, np.int64)
     pivots = np.zeros(P, np.int64)
-    scratch = SimplexScratch(
-        np.empty(nz),
-        np.empty(nz, np.int64),
-        np.empty((r, r)),
-        np.empty((r, r)),
-        np.empty(r),
-        np.empty(r),
-        np.empty(r),
-        np.empty(m),
-    )
-    inverse = scratch.inverse
-    cost = np.empty(m)
-    upper = np.zeros(nz, np.bool_)
-    for p in range(P):
-        n0, n1, n2 = directions[p, 0], directions[p, 1], directions[p, 2]
-        for j in range(m):
-            cost[j] = force_map[0, j] * n0 + force_map[1, j] * n1 + force_map[2, j] * n2
-            upper[j] = start_upper[p, j]
-        if have_inverse[p]:
-            inverse[:, :] = inverses[p]
-        st, bd, it = solve_one(sf, cost, basic[p], upper, max_pivots, feas_tol, have_inverse[p], scratch)
-        inverses[p] = inverse
-        status[p] = st
-        pivots[p] = it
-        bound[p] = bd + force_offset[0] * n0 + force_offset[1] * n1 + force_offset[2] * n2
-        for j in range(m):
-            v = scratch.z[j]
-            if v < t_lo[j]:
-                v = t_lo[j]
-            elif v > t_hi[j]:
-                v = t_hi[j]
-            tensions[p, j] = v
-            upper_out[p, j] = upper[j] and scratch.position[j] < 0
-        if st == _OPTIMAL:  # inverse is the final basis' inverse
-            for k in range(r):
-                for i in range(r):
-                    b = basic[p, i]
-                    if b < m:
-                        f = inverse[i, k]
-                        dual_maps[p, k, 0] += f * force_map[0, b]
-                        dual_maps[p, k, 1] += f * force_map[1, b]
-                        dual_maps[p, k, 2] += f * force_map[2, b]
+    chunks = max(1, min(P, chunks))
+    for c in prange(chunks):
+        scratch = SimplexScratch(
+            np.empty(nz),
+            np.empty(nz, np.int64),
+            np.empty((r, r)),
+            np.empty((r, r)),
+            np.empty(r),
+            np.empty(r),
+            np.empty(r),
+            np.empty(m),
+        )
+        inverse = scratch.inverse
+        cost = np.empty(m)
+        upper = np.zeros(nz, np.bool_)
+        for p in range(c * P // chunks, (c + 1) * P // chunks):
+            n0, n1, n2 = directions[p, 0], directions[p, 1], directions[p, 2]
+            for j in range(m):
+                cost[j] = force_map[0, j] * n0 + force_map[1, j] * n1 + force_map[2, j] * n2
+                upper[j] = start_upper[p, j]
+            if have_inverse[p]:
+                inverse[:, :] = inverses[p]
+            st, bd, it = solve_one(sf, cost, basic[p], upper, max_pivots, feas_tol, have_inverse[p], scratch)
+            inverses[p] = inverse
+            status[p] = st
+            pivots[p] = it
+            bound[p] = bd + force_offset[0] * n0 + force_offset[1] * n1 + force_offset[2] * n2
+            for j in range(m):
+                v = scratch.z[j]
+                if v < t_lo[j]:
+                    v = t_lo[j]
+                elif v > t_hi[j]:
+                    v = t_hi[j]
+                tensions[p, j] = v
+                upper_out[p, j] = upper[j] and scratch.position[j] < 0
+            if st == _OPTIMAL:  # inverse is the final basis' inverse
+                for k in range(r):
+                    for i in range(r):
+                        b = basic[p, i]
+                        if b < m:
+                            f = inverse[i, k]
+                            dual_maps[p, k, 0] += f * force_map[0, b]
+                            dual_maps[p, k, 1] += f * force_map[1, b]
+                            dual_maps[p, k, 2] += f * force_map[2, b]
     return tensions, basic, upper_out, dual_maps, bound, status, pivots
