@@ -6,7 +6,7 @@ import rclpy
 from rclpy.node import Node
 from wfs_msgs.msg import WrenchCapacity
 
-from wfs_ros.capacity import capacity_along, has_capacity
+from wfs_ros.capacity import capacity_reading, has_capacity
 
 
 class CapacityConsumer(Node):
@@ -19,9 +19,10 @@ class CapacityConsumer(Node):
         if not has_capacity(msg):  # rejected input, infeasible posture, ...: status_text says why
             self.get_logger().warning(f"no capacity: {msg.status_text}")
             return
-        up = capacity_along(msg, [0.0, 0.0, 1.0])  # N, in msg.header.frame_id
+        up = capacity_reading(msg, [0.0, 0.0, 1.0])  # N, in msg.header.frame_id; exact along a configured direction
+        source = "exact" if up.exact else f"polytope {up.polytope_stamp_ns} within {up.tolerance:.2f} N"
         t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        print(f"{t} up {up:.3f} N, utilization {msg.utilization:.3f} ({msg.force_status_text})", flush=True)
+        print(f"{t} up {up.value:.3f} N {source}, utilization {msg.utilization:.3f} ({msg.force_status_text})")
         self.left -= 1
 
 

@@ -83,3 +83,34 @@ def write_json(path: str | Path, data: Any, indent: int = 1) -> Path:
     out.write_text(json.dumps(data, indent=indent, default=_plain) + "\n")
     print(f"wrote {out}")
     return out
+
+
+def smooth_reach(step_deg: float = 0.05) -> np.ndarray:
+    """``(n, 7)`` rad: a slow smooth reach through the paper's postures P1 -> P2 -> P3, no joint
+    moving more than ``step_deg`` per sample (cosine-eased, so it starts and stops at rest)."""
+    from wfs_ros.conventions import PAPER_POSTURES_DEG
+
+    P = [np.radians(PAPER_POSTURES_DEG[k]) for k in ("posture1", "posture2", "posture3")]
+    parts = []
+    for a, b in zip(P[:-1], P[1:]):
+        span = float(np.max(np.abs(np.degrees(b - a))))
+        n = int(np.ceil(span * np.pi / 2 / step_deg))  # the eased speed peaks at pi/2 times the mean
+        s = 0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, n, endpoint=False))
+        parts.append(a + s[:, None] * (b - a))
+    return np.vstack(parts + [P[-1][None, :]])
+
+
+def motion_sets(extra: Sequence[str | Path] = (), reach_step_deg: float = 0.05) -> dict[str, np.ndarray]:
+    """The postures (rad, ``(n, 7)``) of the motion the benchmarks replay: the bundled real-motion
+    and paper-posture recordings, the smooth reach, and each recording of ``extra`` (paths to
+    rosbag2 JointState recordings, e.g. a held-out set) under its folder name."""
+    from wfs_ros.apps.playback import BUNDLED_RECORDING
+    from wfs_ros.apps.playback.bag import read_joint_states
+
+    out = {}
+    for name in ("real_motion", "paper_postures"):
+        out[name] = np.array([r.positions for r in read_joint_states(BUNDLED_RECORDING.parent / name)])
+    out["smooth_reach"] = smooth_reach(reach_step_deg)
+    for p in extra:
+        out[Path(p).name] = np.array([r.positions for r in read_joint_states(p)])
+    return out

@@ -124,12 +124,15 @@ def test_capacity_consumer_runs(tmp_path):
     lines = out.strip().splitlines()
     assert len(lines) == N_ANSWERS, out
     for line in lines:
-        m = re.fullmatch(r"(\d+) up ([0-9.]+) N, utilization ([0-9.na]+) \((.*)\)", line)
+        m = re.fullmatch(
+            r"(\d+) up ([0-9.]+) N (exact|polytope \d+ within [0-9.]+ N), utilization ([0-9.na]+) \((.*)\)", line
+        )
         assert m, line
         a = answers[int(m.group(1))]
         assert float(m.group(2)) == pytest.approx(capacity_along(a, [0.0, 0.0, 1.0]), abs=1e-3)
         assert float(m.group(2)) > 0.0
         # the wrench of that stamp may not have reached the node before its joint state
-        if m.group(4) == "ok":
-            assert float(m.group(3)) == pytest.approx(a.utilization, abs=1e-3)
+        assert (m.group(3) == "exact") == bool(a.capacities_exact)  # up is a configured direction
+        if m.group(5) == "ok":
+            assert float(m.group(4)) == pytest.approx(a.utilization, abs=1e-3)
             assert 0.0 < a.utilization < 1.0

@@ -19,9 +19,10 @@ def available_cores() -> int:
 
 
 def default_lp_threads() -> int:
-    """Every core the process may use (the node's executor runs on the thread that calls the
-    kernels, never beside them), at most numba's pool size."""
-    return min(available_cores(), POOL)
+    """Every core the process may use but one, which the node's executor and the DDS threads
+    need (at least 1, at most numba's pool): a parallel kernel whose threads wait for a busy core
+    is slower than one thread."""
+    return max(1, min(available_cores() - 1, POOL))
 
 
 def set_lp_threads(n: int) -> int:
