@@ -43,10 +43,10 @@ from pathlib import Path
 import numpy as np
 
 from wfs_ros import limit_blas_threads
-from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.atlas import build_spec, payloads
 from wfs_ros.atlas.pool import RayPool, SerialPool, init_ray
 from wfs_ros.atlas.store import PartStore
+from wfs_ros.bags import bundled_recording
 
 TARGETS = {"ray1_overhead_max": 0.10, "ray2_speedup_min": 1.8, "warm_vs_shuffled_min": 3.0}
 DIRECTIONS = "sphere:26"

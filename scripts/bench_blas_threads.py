@@ -39,7 +39,8 @@ def child(mode: str, cycles: int) -> None:
     import scipy.linalg  # noqa: F401 - every BLAS library loaded before reading the thread counts
     from threadpoolctl import threadpool_info
 
-    from wfs_ros.apps.playback import bundled_recording, read_joint_states
+    from wfs_ros.bags import bundled_recording
+    from wfs_ros.bags.bag import read_joint_states
     from wfs_ros.core.engine import CapacityEngine
     from wfs_ros.models import load_model
     from wfs_ros.ros.params import OPTIONS

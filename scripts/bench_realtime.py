@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from wfs_ros.apps.playback import bundled_recording
-from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.bags import bundled_recording
+from wfs_ros.bags.bag import read_joint_states
 from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.ichm import PHASES

@@ -35,7 +35,7 @@ Pipeline (right arm):
 5. verification: the angle between each model direction and the source direction, at the
    fitted frames and again for the written (filtered, resampled) samples;
 6. trials back to back, joined by 0.5 s minimum-jerk transitions, velocities by central
-   differences, written with :class:`wfs_ros.apps.playback.bag.BagWriter`.
+   differences, written with :class:`wfs_ros.bags.bag.BagWriter`.
 
 Run:  .venv/bin/python scripts/make_real_motion.py --iclone DIR --atk DIR --gz DIR
 """
@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wfs_ros.apps.playback import BUNDLED_RECORDING
+from wfs_ros.bags import BUNDLED_RECORDING
 from wfs_ros.models.base import R_WORLD_FROM_OSIM
 
 DEFAULT_OUTPUT = BUNDLED_RECORDING.parent / "real_motion"
@@ -538,7 +538,7 @@ def main() -> int:
     ap.add_argument("--stats-json", type=Path, default=None, help="also write the statistics here")
     args = ap.parse_args()
 
-    from wfs_ros.apps.playback.bag import BagWriter, bag_info, read_joint_states
+    from wfs_ros.bags.bag import BagWriter, bag_info, read_joint_states
     from wfs_ros.models.base import COORDINATES
 
     model = ModelDirections()

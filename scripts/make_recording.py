@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wfs_ros.apps.playback import BUNDLED_RECORDING
+from wfs_ros.bags import BUNDLED_RECORDING
 
 DEFAULT_OUTPUT = BUNDLED_RECORDING
 
@@ -56,8 +56,8 @@ def main() -> int:
     env = _ros_env(args.domain_id)
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "AMENT_PREFIX_PATH")})
 
-    from wfs_ros.apps.playback.bag import bag_info, read_joint_states
     from wfs_ros.apps.playback.trajectory import paper_postures_trajectory
+    from wfs_ros.bags.bag import bag_info, read_joint_states
     from wfs_ros.conventions import COORDINATES
 
     t, q, qd = paper_postures_trajectory(rate_hz=args.rate_hz, duration_s=args.duration, seed=args.seed)

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from wfs_ros.apps.demo import CAPACITY_TOPIC, INPUT_TOPIC, default_params_file
-from wfs_ros.apps.playback import BUNDLED_RECORDING
+from wfs_ros.bags import BUNDLED_RECORDING
 from wfs_ros.conventions import Status
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 

@@ -193,7 +193,7 @@ def test_csv_recording(tmp_path):
 
 @pytest.mark.slow  # loads MyoArm
 def test_bag_recording_in_time_order():
-    from wfs_ros.apps.playback import bundled_recording
+    from wfs_ros.bags import bundled_recording
 
     spec = build_spec(["myoarm"], bag=bundled_recording())
     src = spec.source
@@ -226,8 +226,8 @@ def test_store_refuses_another_spec(tmp_path):
 @pytest.mark.slow  # loads MyoArm
 def test_serial_table_columns_recording(tmp_path):
     """The bundled recording's first samples through the serial engine: columns, units, statuses."""
-    from wfs_ros.apps.playback import bundled_recording
-    from wfs_ros.apps.playback.bag import read_joint_states
+    from wfs_ros.bags import bundled_recording
+    from wfs_ros.bags.bag import read_joint_states
 
     recs = read_joint_states(bundled_recording())[:6]
     p = tmp_path / "rec.csv"
@@ -316,7 +316,7 @@ def test_left_arm_is_the_mirrored_right_arm(tmp_path):
         csv_source(p, "right")
     with pytest.raises(AtlasError, match="side must be one of"):
         build_spec(side="middle", random=4)
-    from wfs_ros.apps.playback.bag import write_joint_states
+    from wfs_ros.bags.bag import write_joint_states
 
     names = tuple(f"{c}_r" for c in COORDINATES)  # a right arm's recording
     write_joint_states(tmp_path / "bag_r", [(k, k, names, np.full(7, 0.3)) for k in (1, 2, 3)])
@@ -507,7 +507,7 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path):
     bad_grid = _write_grid(tmp_path / "bad.yaml", {"grid": {"elbow": [0, 10, 5]}})
     empty_csv = tmp_path / "empty.csv"
     empty_csv.write_text("t," + ",".join(COORDINATES) + "\n")
-    from wfs_ros.apps.playback.bag import write_joint_states
+    from wfs_ros.bags.bag import write_joint_states
 
     empty_bag = tmp_path / "empty_bag"
     write_joint_states(empty_bag, [])

@@ -16,17 +16,6 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
-from wfs_ros.apps.playback import BUNDLED_RECORDING, bundled_recording
-from wfs_ros.apps.playback.bag import (
-    JOINT_STATE_TYPE,
-    BagError,
-    bag_info,
-    deserialize_joint_state,
-    read_joint_states,
-    read_serialized,
-    serialize_joint_state,
-    write_joint_states,
-)
 from wfs_ros.apps.playback.player import build_schedule
 from wfs_ros.apps.playback.trajectory import (
     JOINT_LIMITS_RAD,
@@ -35,6 +24,9 @@ from wfs_ros.apps.playback.trajectory import (
     posture_rad,
     samples_as_records,
 )
+from wfs_ros.bags import BUNDLED_RECORDING, bundled_recording
+from wfs_ros.bags.bag import bag_info, read_joint_states, read_serialized, write_joint_states
+from wfs_ros.bags.msgtypes import JOINT_STATE_TYPE, BagError, deserialize_joint_state, serialize_joint_state
 from wfs_ros.conventions import COORDINATES
 
 REPO = Path(__file__).resolve().parents[2]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import wfs_ros
-from wfs_ros.apps.playback.bag import bag_info, read_joint_states
+from wfs_ros.bags.bag import bag_info, read_joint_states
 from wfs_ros.models import load_model
 from wfs_ros.models.base import COORDINATES
 

@@ -23,9 +23,9 @@ import pytest
 import yaml
 
 from tests.helpers import domain_ids
-from wfs_ros.apps.playback.bag import read_custom_data, read_joint_states, write_joint_states
 from wfs_ros.apps.playback.provenance import model_fingerprint, read_provenance, sha256_file
 from wfs_ros.apps.playback.trajectory import paper_postures_trajectory, samples_as_records
+from wfs_ros.bags.bag import read_custom_data, read_joint_states, write_joint_states
 from wfs_ros.conventions import NAMED_DIRECTIONS
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
@@ -270,7 +270,7 @@ def test_bag_metadata(recorded):
         t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
         for t in doc["topics_with_message_count"]
     }
-    from wfs_ros.apps.playback.bag import msg_definition_path
+    from wfs_ros.bags.msgtypes import msg_definition_path
 
     for topic, msgtype in ((CAP, CAP_TYPE), (WFS, WFS_TYPE)):
         desc = json.loads(msg_definition_path(msgtype).with_suffix(".json").read_text())

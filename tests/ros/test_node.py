@@ -171,8 +171,8 @@ def reference():
 
 
 def _make_bag(path: Path, n: int = 120):
-    from wfs_ros.apps.playback.bag import JointStateRecord, write_joint_states
     from wfs_ros.apps.playback.trajectory import paper_postures_trajectory
+    from wfs_ros.bags.bag import JointStateRecord, write_joint_states
 
     t, q, qd = paper_postures_trajectory(rate_hz=100.0, duration_s=30.0)
     idx = np.linspace(0, len(t) - 1, n).round().astype(int)  # postures and transitions

@@ -248,7 +248,7 @@ def test_qos_overrides_take_effect(tmp_path):
 
 
 def _bag(path: Path, stamps, qs) -> None:
-    from wfs_ros.apps.playback.bag import JointStateRecord, write_joint_states
+    from wfs_ros.bags.bag import JointStateRecord, write_joint_states
 
     write_joint_states(path, [JointStateRecord(s, s, COORDINATES, q, np.zeros(7)) for s, q in zip(stamps, qs)])
 

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import domain_ids
-from wfs_ros.apps.playback.bag import write_joint_states
 from wfs_ros.apps.playback.trajectory import paper_postures_trajectory, samples_as_records
+from wfs_ros.bags.bag import write_joint_states
 
 pytestmark = pytest.mark.ros
 

@@ -383,7 +383,7 @@ def main(argv=None) -> int:
         os.environ[k] = env[k]
     for k in ("ROS_STATIC_PEERS", "FASTDDS_DEFAULT_PROFILES_FILE"):
         os.environ.pop(k, None)
-    from .playback.bag import bag_info
+    from ..bags.bag import bag_info
 
     try:
         info = bag_info(bag)

@@ -94,7 +94,8 @@ def _recording_digest(path: Path) -> str:
 
 
 def bag_source(path, side: str = "right") -> Source:
-    from ..apps.playback.bag import BagError, read_joint_states
+    from ..bags.bag import read_joint_states
+    from ..bags.msgtypes import BagError
 
     try:
         records = read_joint_states(path)

@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from .bag import BagError, _bag_dir, read_custom_data
+from ...bags.bag import bag_dir, read_custom_data
+from ...bags.msgtypes import BagError
 
 __all__ = [
     "Answers",
@@ -75,7 +76,7 @@ class Answers:
 def _open(path: Path):
     from rosbags.highlevel import AnyReader
 
-    path = _bag_dir(Path(path))
+    path = bag_dir(Path(path))
     if not (path / "metadata.yaml").is_file():
         raise BagError(f"{path} is not a rosbag2 bag (no metadata.yaml)")
     try:

@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from wfs_ros import enable_crash_tracebacks
-from wfs_ros.apps.playback.bag import DEFAULT_TOPIC, BagError, SerializedRecord, read_serialized
+from wfs_ros.bags.bag import DEFAULT_TOPIC, SerializedRecord, read_serialized
+from wfs_ros.bags.msgtypes import BagError
 
 __all__ = ["JointStatePlayer", "PlaybackStats", "build_schedule", "main", "parse_args"]
 

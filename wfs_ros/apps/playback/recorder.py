@@ -7,7 +7,7 @@ answer; ``none``: joint states only), each under the node's name (``--node``, de
 the bag holds exactly what was published; each message is stored at its receive time (the
 middleware's reception timestamp, system clock, ns).  Message types outside ROS 2 Jazzy's
 standard set are registered from their ``.msg`` definitions
-(:func:`wfs_ros.apps.playback.msgtypes.register_msg_types`).  A default output whose message type is
+(:func:`wfs_ros.bags.msgtypes.register_msg_types`).  A default output whose message type is
 not installed is left out with a warning; one asked for explicitly is an error (exit code 2).
 
 Metadata: ``metadata.yaml`` ``custom_data`` gets the recorder's version, the node, the
@@ -43,9 +43,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from wfs_ros import enable_crash_tracebacks
-from wfs_ros.apps.playback.bag import DEFAULT_TOPIC, BagError, BagWriter
-from wfs_ros.apps.playback.msgtypes import register_msg_types
 from wfs_ros.apps.playback.provenance import custom_data, model_fingerprint, wfs_ros_version
+from wfs_ros.bags.bag import DEFAULT_TOPIC, BagWriter
+from wfs_ros.bags.msgtypes import BagError, register_msg_types
 
 __all__ = ["OUTPUTS", "DEFAULT_OUTPUTS", "TopicRecorder", "JointStateRecorder", "main", "parse_args"]
 

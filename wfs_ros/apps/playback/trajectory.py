@@ -149,7 +149,7 @@ def paper_postures_trajectory(
 
 def samples_as_records(t: np.ndarray, q: np.ndarray, qd: np.ndarray, t0_ns: int = 1_700_000_000_000_000_000):
     """Trajectory samples as bag records (receive time = header stamp = ``t0_ns + t``)."""
-    from wfs_ros.apps.playback.bag import JointStateRecord
+    from wfs_ros.bags.bag import JointStateRecord
 
     out = []
     for ti, qi, qdi in zip(t, q, qd):

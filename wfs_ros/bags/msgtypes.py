@@ -36,7 +36,7 @@ def jazzy_typestore():
     return _TYPESTORE
 
 
-_REPO_MSGS = Path(__file__).resolve().parents[3] / "msg_schemas"
+_REPO_MSGS = Path(__file__).resolve().parents[2] / "msg_schemas"
 _PRIMITIVES = frozenset(
     "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string wstring".split()
 )

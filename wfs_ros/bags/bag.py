@@ -22,8 +22,8 @@ bag stays readable (by field name) after the schema changes.
 
 Public API: :class:`JointStateRecord`, :class:`BagWriter`, :func:`write_joint_states`,
 :func:`read_joint_states`, :func:`read_serialized`, :func:`bag_info`, :func:`read_custom_data`,
-:func:`register_msg_types`, :func:`serialize_joint_state`, :func:`deserialize_joint_state`,
-:class:`BagError`.
+:func:`bag_dir`; the message types, the JointState codec and :class:`~.msgtypes.BagError` are
+in :mod:`.msgtypes`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ from .msgtypes import (
     BagError,
     deserialize_joint_state,
     jazzy_typestore,
-    msg_definition_path,
     register_msg_types,
     reliable_qos,
     serialize_joint_state,
@@ -50,23 +49,17 @@ from .msgtypes import (
 DEFAULT_TOPIC = "joint_states"  # relative: resolved in the namespace of the node that uses it
 
 __all__ = [
-    "JOINT_STATE_TYPE",
     "DEFAULT_TOPIC",
-    "BagError",
     "JointStateRecord",
     "SerializedRecord",
     "BagInfo",
     "BagWriter",
+    "bag_dir",
     "write_joint_states",
     "read_joint_states",
     "read_serialized",
     "bag_info",
     "read_custom_data",
-    "register_msg_types",
-    "msg_definition_path",
-    "serialize_joint_state",
-    "deserialize_joint_state",
-    "reliable_qos",
 ]
 
 
@@ -105,7 +98,7 @@ class BagInfo:
 # --------------------------------------------------------------------------- helpers
 
 
-def _bag_dir(path: Path) -> Path:
+def bag_dir(path: Path) -> Path:
     """A bag is addressed by its directory; a path to its .mcap file is accepted too."""
     if path.is_file() and path.suffix == ".mcap" and (path.parent / "metadata.yaml").is_file():
         return path.parent
@@ -334,7 +327,7 @@ def read_serialized(
     A message whose bytes are not a valid JointState raises :class:`BagError`, unless
     ``on_invalid`` is given: then it is called with ``(index, error)`` and the message skipped.
     """
-    path = _bag_dir(Path(path))
+    path = bag_dir(Path(path))
     reader = _open_reader(path)
     try:
         name, conns = _select_connections(reader, path, topic)
@@ -375,7 +368,7 @@ def read_custom_data(path: str | Path) -> dict[str, str]:
     """``custom_data`` of a bag's ``metadata.yaml`` (empty when it has none)."""
     import yaml
 
-    path = _bag_dir(Path(path))
+    path = bag_dir(Path(path))
     meta = path / "metadata.yaml"
     if not meta.is_file():
         raise BagError(f"{path} is not a rosbag2 bag (no metadata.yaml)")
@@ -388,7 +381,7 @@ def read_custom_data(path: str | Path) -> dict[str, str]:
 
 def bag_info(path: str | Path, topic: str | None = None) -> BagInfo:
     """Summary of a bag's JointState topic (from the bag's index, without decoding messages)."""
-    path = _bag_dir(Path(path))
+    path = bag_dir(Path(path))
     reader = _open_reader(path)
     try:
         name, conns = _select_connections(reader, path, topic)
