@@ -24,12 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from wfs_ros import limit_blas_threads
-from wfs_ros.apps.playback import bundled_recording
-from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.bags import bundled_recording
+from wfs_ros.bags.bag import read_joint_states
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.problem import WFSOptions
 from wfs_ros.models import load_model
-from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink, RerunWorker
+from wfs_ros.sinks.rerun_sink import CycleInfo, RerunSink
+from wfs_ros.sinks.rerun_worker import RerunWorker
 
 
 def pct(a, p):

@@ -146,7 +146,7 @@ def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
 
     from rerun.chunk import RrdReader
 
-    from wfs_ros.sinks.rerun_sink import RerunWorker
+    from wfs_ros.sinks.rerun_worker import RerunWorker
 
     path = tmp_path / "w.rrd"
     sink = RerunSink(f"file:{path}", scale_m_per_n=SCALE)
@@ -198,7 +198,7 @@ def test_worker_sends_buffered_scalars_when_idle(tmp_path, cycles):
     """Cycles wait for a batch, but never longer than max_delay_s once the node goes quiet."""
     import time
 
-    from wfs_ros.sinks.rerun_sink import RerunWorker
+    from wfs_ros.sinks.rerun_worker import RerunWorker
 
     sink = RerunSink(f"file:{tmp_path / 'idle.rrd'}", batch=100, max_delay_s=0.05)
     w = RerunWorker(sink)

@@ -52,9 +52,27 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "ray",
     ),
     "wfs_ros.ros": ("wfs_ros.apps", "wfs_ros.study", "wfs_ros.atlas", "ray"),
+    "wfs_ros.bags": (
+        "wfs_ros.core",
+        "wfs_ros.lp",
+        "wfs_ros.models",
+        "wfs_ros.ros",
+        "wfs_ros.sinks",
+        "wfs_ros.apps",
+        "wfs_ros.study",
+        "wfs_ros.atlas",
+        "rclpy",
+        "rerun",
+        "ray",
+    ),
     "wfs_ros.study": ("wfs_ros.ros", "wfs_ros.apps", "wfs_ros.atlas", "rclpy", "ray"),
-    "wfs_ros.atlas": ("wfs_ros.ros", "wfs_ros.study", "rclpy"),
+    "wfs_ros.atlas": ("wfs_ros.ros", "wfs_ros.study", "wfs_ros.apps", "rclpy"),
 }
+
+#: import circles between modules that are known and waiting for a change in a file of the lead's:
+#: ros.loop annotates ``spin``'s node argument with ros.node.WFSNode (an import under TYPE_CHECKING)
+#: while ros.node imports ros.loop.  A circle that disappears must be removed from here too.
+KNOWN_CIRCLES: set[frozenset[str]] = {frozenset({"wfs_ros.ros.loop", "wfs_ros.ros.node"})}
 
 
 def _module_name(path: Path) -> str:
@@ -115,3 +133,82 @@ def test_the_check_sees_forbidden_imports():
         "import rclpy\nfrom ..models import load_model\nfrom .. import conventions\n", "wfs_ros.core.probe"
     )
     assert _forbidden("wfs_ros.core.probe", names) == ["rclpy", "wfs_ros.models"]
+
+
+def _module_graph(sources: dict[str, tuple[str, bool]]) -> dict[str, set[str]]:
+    """module -> the modules of ``sources`` it imports (anywhere in its text: at the top, in
+    functions, under TYPE_CHECKING); ``from pkg import sub`` counts as an import of ``pkg.sub``.
+    ``sources``: module -> (its text, whether it is a package's __init__)."""
+    graph: dict[str, set[str]] = {}
+    for module, (source, is_package) in sources.items():
+        package = module if is_package else module.rsplit(".", 1)[0]
+        out: set[str] = set()
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.Import):
+                out.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")
+                    prefix = ".".join(base[: len(base) - (node.level - 1)])
+                    target = f"{prefix}.{node.module}" if node.module else prefix
+                else:
+                    target = node.module or ""
+                out.update(f"{target}.{a.name}" if f"{target}.{a.name}" in sources else target for a in node.names)
+        graph[module] = {m for m in out if m in sources and m != module}
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> set[frozenset[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: set[frozenset[str]] = set()
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.add(frozenset(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circles():
+    """No two modules of the package import each other, directly or through others (a lazy import in a
+    function or one under TYPE_CHECKING counts: it is a dependency all the same)."""
+    sources = {_module_name(p): (p.read_text(), p.name == "__init__.py") for p in PKG.rglob("*.py")}
+    found = _circles(_module_graph(sources))
+    assert found - KNOWN_CIRCLES == set(), f"import circles: {sorted(sorted(c) for c in found - KNOWN_CIRCLES)}"
+    assert KNOWN_CIRCLES - found == set(), f"gone, remove from KNOWN_CIRCLES: {KNOWN_CIRCLES - found}"
+
+
+def test_the_check_sees_import_circles():
+    """Positive control: a lazy import back (a -> b -> c -> a) and one under TYPE_CHECKING (d <-> e)
+    are circles; a package importing its submodule that imports a sibling is not."""
+    sources = {
+        "p": ("from . import a\n", True),
+        "p.a": ("from .b import f\n", False),
+        "p.b": ("def f():\n    from . import c\n", False),
+        "p.c": ("import p.a\n", False),
+        "p.d": ("from .e import E\n", False),
+        "p.e": ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .d import D\n", False),
+        "p.f": ("from .a import x\n", False),
+    }
+    assert _circles(_module_graph(sources)) == {frozenset({"p.a", "p.b", "p.c"}), frozenset({"p.d", "p.e"})}

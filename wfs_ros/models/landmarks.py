@@ -6,7 +6,7 @@ both are attached by the same ``acromioclavicular`` joint with the same offsets,
 docs/frames.md).  Metres.
 
 :func:`load_landmarks` reads them from a YAML file (search order in its docstring).
-:func:`derive_myoarm_landmarks` re-derives the shipped values from MyoArm's scapula mesh with
+:func:`derive_myoarm_landmarks` re-derives the shipped values from a MyoArm model's scapula mesh with
 the documented, reproducible method, so the YAML file can be checked (tests) or regenerated.
 """
 
@@ -93,8 +93,9 @@ def validate_landmarks(lm, source: str = "landmarks") -> dict[str, np.ndarray]:
     return out
 
 
-def derive_myoarm_landmarks(mj_model=None) -> dict:
-    """Re-derive gf1, gf2, gf3 from MyoArm's ``scapula_r`` mesh (method of docs/frames.md).
+def derive_myoarm_landmarks(mj_model) -> dict:
+    """Re-derive gf1, gf2, gf3 from the ``scapula_r`` mesh of a compiled MyoArm ``mj_model``
+    (:func:`~.myoarm.load_myoarm_mjmodel`; method of docs/frames.md).
 
     1. Mesh vertices -> scapula_r body coordinates (geom pose applied); area-weighted vertex
        normals from the mesh faces.
@@ -112,10 +113,6 @@ def derive_myoarm_landmarks(mj_model=None) -> dict:
     """
     import mujoco
 
-    if mj_model is None:
-        from .myoarm import load_myoarm_mjmodel
-
-        mj_model = load_myoarm_mjmodel()
     m = mj_model
     g = m.geom("scapula_r").id
     mid = int(m.geom_dataid[g])

@@ -34,7 +34,6 @@ import numpy as np
 
 from ..conventions import COORDINATES, Status
 from .rerun_layout import ENTITIES, JRF_DRAW_FACTOR, SKELETON_ORDER, TIMELINE, Entity, blueprint, entity_paths
-from .rerun_worker import RerunWorker
 
 __all__ = [
     "ENTITIES",
@@ -46,7 +45,6 @@ __all__ = [
     "Entity",
     "RerunMode",
     "RerunSink",
-    "RerunWorker",
     "blueprint",
     "entity_paths",
     "parse_rerun_mode",

@@ -101,10 +101,11 @@ def rim_rotation() -> np.ndarray:
     if _RIM_ROTATION is None:
         from ...models.base import glenoid_frame
         from ...models.landmarks import derive_myoarm_landmarks, load_landmarks
+        from ...models.myoarm import load_myoarm_mjmodel
 
         lm = load_landmarks()
         R_mesh = glenoid_frame(lm["gf1"], lm["gf2"], lm["gf3"])
-        n = np.asarray(derive_myoarm_landmarks()["rim_normal"], float)
+        n = np.asarray(derive_myoarm_landmarks(load_myoarm_mjmodel())["rim_normal"], float)
         # orient the rim normal like the landmarks' x_GF (both from the fossa to the head)
         x = n if n @ R_mesh[:, 0] > 0 else -n
         x = x / np.linalg.norm(x)
