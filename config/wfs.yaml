@@ -1,4 +1,4 @@
-# Parameters of wfs_node (the table: wfs_ros/ros/params.py; docs/node.md).  Load with
+# Parameters of wfs_node (the table: wfs_ros/ros/param_table.py; docs/node.md).  Load with
 #   wfs_node --ros-args --params-file config/wfs.yaml
 # Units: SI (N, m, s, rad).  Write floating-point values with a decimal point (1500.0, not
 # 1500): ROS 2 parameters are typed and the node refuses an integer where a double is declared.

@@ -43,7 +43,7 @@ def child(mode: str, cycles: int) -> None:
     from wfs_ros.bags.bag import read_joint_states
     from wfs_ros.core.engine import CapacityEngine
     from wfs_ros.models import load_model
-    from wfs_ros.ros.params import OPTIONS
+    from wfs_ros.ros.param_table import OPTIONS
 
     qs = [np.asarray(r.positions, float) for r in read_joint_states(bundled_recording())]
     qs = qs[:: max(1, len(qs) // cycles)][:cycles]

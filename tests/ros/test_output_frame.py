@@ -13,7 +13,7 @@ from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.frames import RigidTransform
 from wfs_ros.core.problem import WFSOptions
 from wfs_ros.ros.frames import OutputFrame, PoseBuffer, express, resolve
-from wfs_ros.ros.params import PARAMETERS, build_runtime_config, default_frame_id
+from wfs_ros.ros.param_table import PARAMETERS, build_runtime_config, default_frame_id
 
 S = math.sqrt(0.5)
 ROT_Z90 = [0.0, 0.0, S, S]

@@ -129,7 +129,7 @@ def test_budget_settings_are_validated():
 
 
 def test_the_node_parameter_sets_the_budget():
-    from wfs_ros.ros.params import PARAMETERS, build_runtime_config
+    from wfs_ros.ros.param_table import PARAMETERS, build_runtime_config
 
     v = {p.name: p.default for p in PARAMETERS}
     assert build_runtime_config(v).options.time_budget == 0.008  # 8 of the 10 ms of a 100 Hz cycle

@@ -153,7 +153,7 @@ def read_options(params: Path):
     parameter table); raises ValueError with the reason."""
     import yaml
 
-    from ..ros.params import PARAMETERS, build_runtime_config
+    from ..ros.param_table import PARAMETERS, build_runtime_config
 
     values = {p.name: p.default for p in PARAMETERS}
     try:

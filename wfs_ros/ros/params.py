@@ -1,380 +1,20 @@
-"""The node's parameters: one declarative table, validation, and the runtime configuration they give.
+"""The node's parameters on rclpy: declaring the table of :mod:`wfs_ros.ros.param_table` on a node,
+reading their values, and checking the command line's ``-p`` values were applied.
 
-The names are the node's interface (config/wfs.yaml, ``ros2 param``); defaults of the capacity
-parameters come from :class:`~wfs_ros.core.problem.WFSOptions` (the paper's values in
-:mod:`wfs_ros.conventions`).  Parameters that are not read-only may change while the node runs.
+:func:`declare` needs a node created with ``automatically_declare_parameters_from_overrides=True``:
+then every override (``--params-file``, ``-p``, ``parameter_overrides``) is a declared parameter
+when it runs, which is how it sees (public rclpy API) an override that is not in the table.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from ..conventions import CONSTRAINT_MODES, COORDINATES, FORCE_MODELS, NAMED_DIRECTIONS, POLYGON_KINDS
-from ..core.frames import FrameError, RigidTransform
-from ..core.problem import WFSOptions
-from ..lp import BACKENDS
-from .joints import OUT_OF_RANGE_POLICIES, SIDE_SUFFIX
-from .stamps import FUTURE_TOLERANCE_S
-from .wrench import WRENCH_TOLERANCE_S
+from .param_table import BY_NAME, PARAMETERS, Param, StartupError, one_of
 
-OPTIONS = WFSOptions()  # defaults of the capacity parameters
-# s: at 100 Hz a cycle has 10 ms; 8 ms of compute leaves ~2 ms to build and publish the answer
-TIME_BUDGET = 0.008
-DIRECTIONS = ("front", "up", "left")  # default capacity directions
-MARKER_SCALE_M_PER_N = 0.001
-DIAGNOSTICS_PERIOD_S = 1.0
-QOS_DEPTH = 1000
-SIDES = tuple(SIDE_SUFFIX)
-IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # x y z qx qy qz qw
-POSE_TIMEOUT_S = 0.1
-#: the thorax frame's id when the parameter frame_id is '': ``<node namespace and name>/thorax``
-THORAX_FRAME_SUFFIX = "thorax"
-
-
-def default_frame_id(fully_qualified_name: str) -> str:
-    """``/left/wfs_node`` -> ``left/wfs_node/thorax`` (a tf2 frame id: no leading slash)."""
-    return f"{fully_qualified_name.strip('/')}/{THORAX_FRAME_SUFFIX}"
-
-
-class StartupError(RuntimeError):
-    """Bad parameters or model: printed as one line, exit code 2."""
-
-
-@dataclass(frozen=True)
-class Param:
-    """One row of the table.  ``default=None`` with ``unset`` = an array parameter that starts
-    unset (``"double_array"`` / ``"string_array"``); ``range`` is inclusive, an integer range
-    for an integer default; ``choices`` are checked by :func:`build_runtime_config`."""
-
-    name: str
-    default: object
-    description: str
-    range: tuple[float, float] | None = None
-    read_only: bool = False
-    choices: tuple[str, ...] | None = None
-    unset: str | None = None
-
-
-def _one_of(choices) -> str:
-    return f"one of {list(choices)}"
-
-
-PARAMETERS: tuple[Param, ...] = (
-    # -- model
-    Param("model", "myoarm", "arm model: 'myoarm' (embedded) or a path to an OpenSim .osim file", read_only=True),
-    Param(
-        "model_surrogate",
-        False,
-        "use the fitted surrogate of the .osim model (built and cached on first use; forces 'constant')",
-        read_only=True,
-    ),
-    Param("forces", "constant", f"muscle force model: {_one_of(FORCE_MODELS)}", read_only=True, choices=FORCE_MODELS),
-    Param("hand_body", "", "body carrying the hand point ('' = the model's default)", read_only=True),
-    Param(
-        "side",
-        "right",
-        "arm side: 'right' (the model as is) or 'left' (the right model mirrored through the thorax's "
-        "sagittal plane, y -> -y; joint names with '_l')",
-        read_only=True,
-        choices=SIDES,
-    ),
-    Param(
-        "hand_point",
-        None,
-        "hand point [x, y, z] (m) in hand_body or the model's hand reference body; unset or [] = the "
-        "model's default (MCP3 centre)",
-        read_only=True,
-        unset="double_array",
-    ),
-    # -- capacity
-    Param("constraints", OPTIONS.constraints, f"GH constraints: {_one_of(CONSTRAINT_MODES)}", choices=CONSTRAINT_MODES),
-    Param(
-        "ratio_cc",
-        OPTIONS.ratio_cc,
-        "non-dislocation ellipse ratio, cranio-caudal (|shear_y| / |compression|)",
-        (0.01, 5.0),
-    ),
-    Param(
-        "ratio_ap",
-        OPTIONS.ratio_ap,
-        "non-dislocation ellipse ratio, antero-posterior (|shear_z| / |compression|)",
-        (0.01, 5.0),
-    ),
-    Param("sides", OPTIONS.sides, "sides of the polygon approximating the ellipse", (3, 360)),
-    Param("polygon", OPTIONS.polygon, f"polygon kind: {_one_of(POLYGON_KINDS)}", choices=POLYGON_KINDS),
-    Param("f_max", OPTIONS.f_max, "maximum GH compression (N), with constraints=disloc+comp", (1.0, 1e5)),
-    Param("tol", OPTIONS.tol, "ICHM convergence tolerance (N)", (1e-3, 1e3)),
-    Param("max_lps", OPTIONS.max_lps, "LP budget per cycle (ICHM iteration cap)", (10, 10_000_000)),
-    Param(
-        "time_budget",
-        TIME_BUDGET,
-        "compute time per cycle (s; 0 = none): once spent, the answer is the inner polytope found so far "
-        "(STATUS_ITERATION_CAP with its tolerance_reached) and the next cycles refine it",
-        (0.0, 10.0),
-    ),
-    Param("lp", OPTIONS.lp, f"LP backend: {_one_of(BACKENDS)}", choices=BACKENDS),
-    Param("gravity", OPTIONS.gravity, "include the arm segments' weight (the paper neglects it)"),
-    Param(
-        "warm_start",
-        True,
-        "seed each cycle with the previous one's LP bases (a large posture jump or a failure starts cold)",
-    ),
-    Param(
-        "output_directions",
-        [float(x) for d in DIRECTIONS for x in NAMED_DIRECTIONS[d]],
-        "capacity directions in the output frame (base_frame if set, else the thorax frame), flat list "
-        "with 3 numbers per direction (normalised)",
-    ),
-    # -- input
-    Param(
-        "joint_map",
-        None,
-        "extra joint-name mappings 'source_joint=coordinate' on top of the defaults (each of "
-        f"{list(COORDINATES)} and its '_r' variant)",
-        read_only=True,
-        unset="string_array",
-    ),
-    Param(
-        "input_topic",
-        "joint_states",
-        "sensor_msgs/JointState input topic (relative names resolve in the node's namespace)",
-        read_only=True,
-    ),
-    Param(
-        "qos_depth",
-        QOS_DEPTH,
-        "input subscription queue depth (keep-last): must cover the input arriving while the executor "
-        "thread waits for the GIL during a cycle (1000 = 1 s at 1 kHz); an overflow would lose messages "
-        "before the node sees them",
-        (1, 100000),
-        read_only=True,
-    ),
-    Param(
-        "out_of_range",
-        "clamp",
-        "angles outside the model range: 'clamp' (reported) or 'reject'",
-        choices=OUT_OF_RANGE_POLICIES,
-    ),
-    Param(
-        "future_stamp_tolerance",
-        FUTURE_TOLERANCE_S,
-        "stamps further ahead of the node clock (s) are processed but reported",
-        (0.0, 3600.0),
-    ),
-    Param(
-        "hand_wrench_topic",
-        "",
-        "geometry_msgs/WrenchStamped of the force the hand applies (frame_id: the thorax frame or base_frame); "
-        "'' = off.  Each answer then analyses the wrench nearest in time to its joint state: applied_force, "
-        "utilization, force_margin, the GH load and activation of the minimum-effort tensions",
-        read_only=True,
-    ),
-    Param(
-        "hand_wrench_tolerance",
-        WRENCH_TOLERANCE_S,
-        "largest time (s) between a joint state's stamp and the hand wrench matched to it",
-        (0.0, 10.0),
-    ),
-    # -- outputs
-    Param(
-        "capacity_topic",
-        "~/capacity",
-        "wfs_msgs/WrenchCapacity output topic (every input stamp)",
-        read_only=True,
-    ),
-    Param(
-        "output_topic",
-        "~/wfs",
-        "wfs_msgs/WrenchFeasibleSet output topic (the full polytope, built only when subscribed)",
-        read_only=True,
-    ),
-    Param("marker_topic", "~/polytope_marker", "visualization_msgs/Marker output topic", read_only=True),
-    Param("jrf_topic", "~/gh_jrf", "geometry_msgs/Vector3Stamped GH JRF output topic", read_only=True),
-    Param("diagnostics_topic", "/diagnostics", "diagnostic_msgs/DiagnosticArray topic", read_only=True),
-    Param("service_name", "~/max_force", "wfs_msgs/srv/MaxForce service name", read_only=True),
-    Param(
-        "frame_id",
-        "",
-        "id of the thorax (model world) frame, the outputs' frame_id when base_frame is '' ('' = "
-        "'<node namespace/name>/thorax', e.g. 'left/wfs_node/thorax')",
-    ),
-    # -- robot frame
-    Param(
-        "base_frame",
-        "",
-        "the robot's frame: every output vector is expressed in it and carries it as frame_id ('' = "
-        "outputs stay in the thorax frame)",
-        read_only=True,
-    ),
-    Param(
-        "thorax_pose",
-        list(IDENTITY_POSE),
-        "the thorax frame's pose in base_frame when it is fixed: [x, y, z, qx, qy, qz, qw] (m, unit "
-        "quaternion); not used when thorax_pose_topic is set",
-    ),
-    Param(
-        "thorax_pose_topic",
-        "",
-        "geometry_msgs/PoseStamped topic of the thorax pose in base_frame (e.g. motion capture; '' = off): "
-        "each joint state uses the newest pose stamped at or before it",
-        read_only=True,
-    ),
-    Param(
-        "pose_timeout",
-        POSE_TIMEOUT_S,
-        "a streamed thorax pose older than this (s) before the joint state is stale: answered pose_stale",
-        (1e-3, 3600.0),
-    ),
-    Param(
-        "marker_scale",
-        MARKER_SCALE_M_PER_N,
-        "marker / rerun force scale, m per N (0.001 = 1 mm per N)",
-        (1e-6, 1.0),
-    ),
-    Param("diagnostics_period", DIAGNOSTICS_PERIOD_S, "diagnostics period (s)", (0.05, 60.0), read_only=True),
-    Param(
-        "max_rate",
-        0.0,
-        "at most this many computed cycles per second (Hz; 0 = as fast as the cycles go); the inputs "
-        "in between are answered as superseded",
-        (0.0, 10000.0),
-        read_only=True,
-    ),
-    Param(
-        "stage_trace",
-        "",
-        "benchmarks: write every answer's stage times (receive, queue, compute, build, publish; wall "
-        "clock ns) to this .npz file when the node stops ('' = off)",
-        read_only=True,
-    ),
-    # -- rerun
-    Param(
-        "rerun",
-        "off",
-        "rerun sink: 'off', 'file:PATH.rrd', 'spawn' (local viewer) or 'serve' (gRPC server that rerun "
-        "binds to ALL interfaces, 0.0.0.0: opt-in, trusted networks only)",
-        read_only=True,
-    ),
-    Param(
-        "rerun_unconstrained",
-        False,
-        "also compute and log the unconstrained polytope (on the worker, after the answer; doubles the cost)",
-        read_only=True,
-    ),
-)
-BY_NAME: dict[str, Param] = {p.name: p for p in PARAMETERS}
-#: parameters that may change while the node runs
-RUNTIME_PARAMETERS = tuple(p.name for p in PARAMETERS if not p.read_only)
-
-
-@dataclass(frozen=True)
-class RuntimeConfig:
-    """The part of the configuration that may change at runtime (immutable snapshot)."""
-
-    options: WFSOptions
-    directions: np.ndarray  # (n, 3) unit, output frame
-    out_of_range: str
-    future_tolerance_s: float
-    frame_id: str  # of the outputs: base_frame, else the thorax frame's id
-    marker_scale: float
-    warm: bool
-    base_frame: str = ""
-    thorax_pose: RigidTransform | None = None  # fixed thorax pose in base_frame
-    pose_timeout_s: float = POSE_TIMEOUT_S
-    thorax_frame_id: str = ""
-    wrench_tolerance_s: float = WRENCH_TOLERANCE_S
-
-    @property
-    def jrf_direction(self) -> np.ndarray:
-        return self.directions[0] if len(self.directions) else NAMED_DIRECTIONS["front"]
-
-
-def check_choices(v: dict) -> None:
-    """Raises ValueError for a value outside its parameter's choices."""
-    for p in PARAMETERS:
-        if p.choices is not None and p.name in v and v[p.name] not in p.choices:
-            raise ValueError(f"{p.name} must be {_one_of(p.choices)}, got {v[p.name]!r}")
-
-
-def build_runtime_config(v: dict, node_name: str = "/wfs_node") -> RuntimeConfig:
-    """From parameter values (a dict name -> value); ``node_name``: the node's fully qualified name
-    (for the default frame id).  Raises ValueError with the reason."""
-    check_choices(v)
-    opts = WFSOptions(
-        constraints=v["constraints"],
-        ratio_cc=float(v["ratio_cc"]),
-        ratio_ap=float(v["ratio_ap"]),
-        sides=int(v["sides"]),
-        polygon=v["polygon"],
-        f_max=float(v["f_max"]),
-        gravity=bool(v["gravity"]),
-        tol=float(v["tol"]),
-        max_lps=int(v["max_lps"]),
-        lp=v["lp"],
-        time_budget=float(v["time_budget"]),
-    )
-    d = np.asarray(list(v["output_directions"] or []), dtype=float)
-    if d.size % 3:
-        raise ValueError(f"output_directions needs 3 numbers per direction, got {d.size}")
-    d = d.reshape(-1, 3)
-    n = np.linalg.norm(d, axis=1)
-    if not np.all(np.isfinite(d)) or np.any(n < 1e-12):
-        raise ValueError("output_directions must be finite and non-zero")
-    thorax_id = str(v.get("frame_id") or "").strip() or default_frame_id(node_name)
-    base = str(v.get("base_frame") or "").strip()
-    if v.get("thorax_pose_topic") and not base:
-        raise ValueError("thorax_pose_topic needs base_frame (the frame its poses are in)")
-    try:
-        pose = RigidTransform.from_pose7(list(v.get("thorax_pose") or IDENTITY_POSE))
-    except FrameError as exc:
-        raise ValueError(f"thorax_pose: {exc}") from None
-    return RuntimeConfig(
-        options=opts,
-        directions=d / n[:, None] if len(d) else d,
-        out_of_range=v["out_of_range"],
-        future_tolerance_s=float(v["future_stamp_tolerance"]),
-        frame_id=base or thorax_id,
-        marker_scale=float(v["marker_scale"]),
-        warm=bool(v["warm_start"]),
-        base_frame=base,
-        thorax_pose=pose,
-        pose_timeout_s=float(v.get("pose_timeout", POSE_TIMEOUT_S)),
-        thorax_frame_id=thorax_id,
-        wrench_tolerance_s=float(v["hand_wrench_tolerance"]),
-    )
-
-
-def changed_config(v: dict, changed, node_name: str = "/wfs_node") -> RuntimeConfig:
-    """The configuration after a runtime change (``changed``: rclpy Parameters) of the values
-    ``v``; raises ValueError with the reason (a startup-only parameter, an invalid value, an LP
-    backend that cannot be created)."""
-    v = dict(v)
-    for p in changed:
-        if p.name not in BY_NAME:
-            continue
-        if BY_NAME[p.name].read_only:
-            raise ValueError(f"'{p.name}' can only be set at startup (restart the node)")
-        v[p.name] = p.value
-    cfg = build_runtime_config(v, node_name)
-    from ..lp import make_backend
-
-    make_backend(cfg.options.lp)  # importable?
-    return cfg
-
-
-def hand_spec(v: dict):
-    """The model's ``hand_point`` argument from ``hand_body`` / ``hand_point`` (None = default)."""
-    hp, body = v["hand_point"], v["hand_body"]
-    if hp is not None and len(hp) not in (0, 3):
-        raise StartupError(f"parameter 'hand_point' needs 3 numbers (m), got {len(hp)}")
-    if hp is not None and len(hp) == 3:
-        return (body, list(hp)) if body else list(hp)
-    return (body, [0.0, 0.0, 0.0]) if body else None
-
-
-# -- rclpy side -------------------------------------------------------------------------------------
+# isort: split
+# node.py and cycle.py import these from here until they import them from param_table
+from .param_table import RuntimeConfig, build_runtime_config, changed_config  # noqa: F401
 
 
 def _descriptor(p: Param):
@@ -383,37 +23,56 @@ def _descriptor(p: Param):
     extra = {}
     if p.range is not None:
         lo, hi = p.range
-        if isinstance(p.default, int) and not isinstance(p.default, bool):
+        if p.type == "integer":
             extra["integer_range"] = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
         else:
             extra["floating_point_range"] = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
     if p.choices is not None:
-        extra["additional_constraints"] = _one_of(p.choices)
+        extra["additional_constraints"] = one_of(p.choices)
     return ParameterDescriptor(description=p.description, read_only=p.read_only, **extra)
 
 
 #: string parameters whose word for "none" YAML reads as false (``-p rerun:=off``): false means it
 FALSE_MEANS = {"rerun": "off"}
+#: parameters rclpy declares on every node itself
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+#: prefix of the QoS overrides, declared by rclpy when the endpoints are created
+QOS_PREFIX = "qos_overrides."
+
+
+def _override_is_false(node, name: str, declared: set[str]) -> bool:
+    """Whether the override of ``name`` is the bool false; undeclares ``name`` (an override that
+    was declared automatically, or the untyped probe that reads it)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    if name in declared:
+        value = node.get_parameter(name).value
+    else:
+        value = node.declare_parameter(name, None, ParameterDescriptor(dynamic_typing=True)).value
+    node.undeclare_parameter(name)
+    return value is False
 
 
 def declare(node) -> None:
-    """Declare every parameter on ``node``; refuses unknown overrides (StartupError)."""
+    """Declare every parameter of the table on ``node``, with its descriptor and its override if
+    one is given; refuses an override the table does not have (StartupError)."""
     from rclpy.parameter import Parameter
 
+    declared = set(node.list_parameters([], 0).names)  # rclpy's own and the overrides
+    false = {name for name in FALSE_MEANS if _override_is_false(node, name, declared)}
+    for name in declared - set(FALSE_MEANS):
+        if name in BY_NAME or name.startswith(QOS_PREFIX):
+            node.undeclare_parameter(name)  # declared again with its descriptor (the QoS: by rclpy)
     unset = {"double_array": Parameter.Type.DOUBLE_ARRAY, "string_array": Parameter.Type.STRING_ARRAY}
-    overrides = getattr(node, "_parameter_overrides", None)
-    for name, text in FALSE_MEANS.items():
-        ov = overrides.get(name) if isinstance(overrides, dict) else None
-        if ov is not None and ov.type_ == Parameter.Type.BOOL and ov.value is False:
-            overrides[name] = Parameter(name, value=text)
     for p in PARAMETERS:
-        default = unset[p.unset] if p.default is None else p.default
+        default = FALSE_MEANS[p.name] if p.name in false else unset[p.unset] if p.default is None else p.default
         try:
-            node.declare_parameter(p.name, default, _descriptor(p))
+            node.declare_parameter(p.name, default, _descriptor(p), ignore_override=p.name in false)
         except Exception as exc:
             raise StartupError(f"parameter '{p.name}': {exc}") from exc
-    overrides = overrides or {}
-    unknown = sorted(k for k in overrides if k not in BY_NAME and not k.startswith("qos_overrides."))
+    unknown = sorted(
+        n for n in declared if n not in BY_NAME and n not in RCLPY_PARAMETERS and not n.startswith(QOS_PREFIX)
+    )
     if unknown:
         raise StartupError(f"unknown parameter(s) {unknown}; known: {sorted(BY_NAME)}")
 
@@ -435,6 +94,8 @@ def check_command_line(node, argv, node_name: str) -> None:
     """rcl merges ``-p`` values into the ``--params-file`` ones and silently keeps the file's
     value when the types differ: refuse (StartupError) instead of running with another value."""
     for name, raw in command_line_parameters(argv or [], node_name):
+        if name not in BY_NAME and name not in RCLPY_PARAMETERS and not name.startswith(QOS_PREFIX):
+            raise StartupError(f"unknown parameter '{name}' on the command line; known: {sorted(BY_NAME)}")
         value = node.get_parameter(name).value if name in BY_NAME else None
         if name in FALSE_MEANS and value == FALSE_MEANS[name] and applied(False, raw):
             continue

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from . import params
-from .params import StartupError
+from . import param_table
+from .param_table import StartupError
 
 
 def load_model(v: dict, side: str):
@@ -16,7 +16,7 @@ def load_model(v: dict, side: str):
     from .. import models
     from ..models.mirror import for_side
 
-    hand = params.hand_spec(v)
+    hand = param_table.hand_spec(v)
     try:
         model = models.load_model(
             str(v["model"]), forces=str(v["forces"]), hand_point=hand, surrogate=bool(v["model_surrogate"])
@@ -26,7 +26,7 @@ def load_model(v: dict, side: str):
         raise StartupError(f"cannot load model {v['model']!r}: {type(exc).__name__}: {exc}") from exc
 
 
-def start_rerun(v: dict, cfg: params.RuntimeConfig, node_name: str, logger, on_error):
+def start_rerun(v: dict, cfg: param_table.RuntimeConfig, node_name: str, logger, on_error):
     """The rerun sink (opt-in) and its logging thread: ``(sink, worker or None, mode kind)``."""
     from ..sinks.rerun_sink import RerunSink, parse_rerun_mode
     from ..sinks.rerun_worker import RerunWorker
@@ -46,7 +46,7 @@ def start_rerun(v: dict, cfg: params.RuntimeConfig, node_name: str, logger, on_e
     return sink, worker, mode.kind
 
 
-def warm_up(engines, model, model_name: str, cfg: params.RuntimeConfig, logger) -> float:
+def warm_up(engines, model, model_name: str, cfg: param_table.RuntimeConfig, logger) -> float:
     """One cycle at the middle of the model's ranges through the engines (the first one also
     through the message builders): numba loads or compiles the kernels, HiGHS and the caches
     start; then the warm state is dropped, so the first input starts cold as before, without the
