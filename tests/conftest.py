@@ -42,6 +42,14 @@ except ImportError:
 
 
 @pytest.fixture(scope="session")
+def myoarm():
+    """MyoArm with constant forces, loaded once for the session (``state(q)`` depends on q alone)."""
+    from wfs_ros.models import load_model
+
+    return load_model("myoarm")
+
+
+@pytest.fixture(scope="session")
 def osim_path() -> Path:
     """Path of the MoBL-ARMS .osim; skips the test with a clear message if it is absent."""
     p = default_osim_path()
@@ -52,3 +60,13 @@ def osim_path() -> Path:
             "or place it in ../shared/models/ to run the OpenSim tests"
         )
     return p
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that uses the ``myoarm`` or ``osim_path`` fixture carries the marker of that model."""
+    for item in items:
+        names = getattr(item, "fixturenames", ())
+        if "myoarm" in names:
+            item.add_marker(pytest.mark.myoarm)
+        if "osim_path" in names:
+            item.add_marker(pytest.mark.opensim)

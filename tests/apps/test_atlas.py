@@ -106,7 +106,8 @@ def test_serpentine_visits_every_point_once_by_unit_steps(sizes):
     assert np.array_equal(serpentine_indices(sizes, 3, len(idx) - 1), idx[3:-1])
 
 
-@pytest.mark.slow  # loads MyoArm
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_grid_spec_degrees_fixed_and_ranges(tmp_path):
     spec = build_spec(["myoarm"], grid=_write_grid(tmp_path / "g.yaml", GRID), chunk_size=4)
     q = spec.source.q
@@ -139,7 +140,8 @@ def test_grid_spec_degrees_fixed_and_ranges(tmp_path):
     assert same.digest() == spec.digest() != flipped.digest()
 
 
-@pytest.mark.slow  # loads MyoArm
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_random_seeded_within_ranges_and_hash():
     from wfs_ros.models import load_model
 
@@ -191,7 +193,8 @@ def test_csv_recording(tmp_path):
         csv_source(tmp_path / "partial.csv")
 
 
-@pytest.mark.slow  # loads MyoArm
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_bag_recording_in_time_order():
     from wfs_ros.bags import bundled_recording
 
@@ -214,7 +217,8 @@ def test_gh_loss_definition():
     assert np.isnan(gh_loss(free, free, "ok", False))
 
 
-@pytest.mark.slow  # loads MyoArm
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_store_refuses_another_spec(tmp_path):
     a = build_spec(["myoarm"], random=10, seed=1, chunk_size=5)
     PartStore(tmp_path, a)
@@ -223,7 +227,8 @@ def test_store_refuses_another_spec(tmp_path):
         PartStore(tmp_path, build_spec(["myoarm"], random=10, seed=2, chunk_size=5))
 
 
-@pytest.mark.slow  # loads MyoArm
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_serial_table_columns_recording(tmp_path):
     """The bundled recording's first samples through the serial engine: columns, units, statuses."""
     from wfs_ros.bags import bundled_recording
@@ -288,7 +293,8 @@ def test_model_directory_expands_to_its_osim_files(tmp_path):
         expand_models([str(empty)])
 
 
-@pytest.mark.slow  # loads MyoArm
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_left_arm_is_the_mirrored_right_arm(tmp_path):
     """``side="left"``: the same postures give the mirror image of the right arm's rows (hand y
     reflected, left and right capacities swapped, the rest equal); a recording's joints are then

@@ -388,7 +388,7 @@ def _json_line(out: str) -> dict:
     return json.loads(lines[-1])
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_delivers_every_message_in_order(tmp_path, ros_env):
     recs = _small_records(200)
     write_joint_states(tmp_path / "small", recs)
@@ -429,7 +429,7 @@ def test_player_delivers_every_message_in_order(tmp_path, ros_env):
     assert summary["lateness_us"]["min"] >= 0.0
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_restamp_loop_and_sigint(tmp_path, ros_env):
     recs = _small_records(50)
     write_joint_states(tmp_path / "tiny", recs)
@@ -473,7 +473,7 @@ def test_player_restamp_loop_and_sigint(tmp_path, ros_env):
     assert abs(stamps[0] - recs[0].stamp_ns) > 10**15  # not the recorded stamps
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_skips_invalid_messages(tmp_path, ros_env):
     good = [serialize_joint_state(1000 + i, ["a"], [float(i)]) for i in range(3)]
     _write_foreign_bag(tmp_path / "bad", "/js", JOINT_STATE_TYPE, [good[0], b"\x00\x01\x00\x00\xff", good[1], good[2]])
@@ -512,7 +512,7 @@ def test_empty_bag_info(tmp_path):
     assert read_joint_states(tmp_path / "e") == []
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_wait_subscribers_timeout(tmp_path, ros_env):
     write_joint_states(tmp_path / "w", _small_records(5))
     rc, out, err = _finish(
@@ -535,7 +535,7 @@ def test_player_wait_subscribers_timeout(tmp_path, ros_env):
     assert rc == 3 and "0 of 1 subscribers matched" in err
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_recorder_records_a_player_run(tmp_path, ros_env):
     recs = _small_records(200)
     write_joint_states(tmp_path / "src", recs)
@@ -611,7 +611,7 @@ def test_recorder_records_a_player_run(tmp_path, ros_env):
     assert abs(recv[0] - time.time_ns()) < 120 * 10**9  # receive times are the wall clock of the run
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_recorder_count_and_cli_override(tmp_path, ros_env):
     """--count stops the recorder by itself; a CLI option beats the ROS parameter."""
     write_joint_states(tmp_path / "src", _small_records(40))

@@ -9,7 +9,6 @@ import pytest
 
 import wfs_ros
 from wfs_ros.bags.bag import bag_info, read_joint_states
-from wfs_ros.models import load_model
 from wfs_ros.models.base import COORDINATES
 
 BAG = Path(wfs_ros.__file__).resolve().parent / "data" / "recordings" / "real_motion"
@@ -48,9 +47,10 @@ def test_names_and_values(records):
     np.testing.assert_allclose(V, np.gradient(Q, 0.01, axis=0), rtol=0, atol=1e-9)
 
 
-@pytest.mark.slow  # loads MyoArm
-def test_every_sample_within_model_ranges(records):
-    model = load_model("myoarm")
+@pytest.mark.myoarm
+@pytest.mark.slow
+def test_every_sample_within_model_ranges(records, myoarm):
+    model = myoarm
     Q = np.array([r.positions for r in records])
     lo, hi = model.ranges[:, 0], model.ranges[:, 1]
     assert np.all(Q >= lo - 1e-9) and np.all(Q <= hi + 1e-9)

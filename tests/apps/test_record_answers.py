@@ -38,7 +38,7 @@ WFS_TYPE = "wfs_msgs/msg/WrenchFeasibleSet"
 CAP_TYPE = "wfs_msgs/msg/WrenchCapacity"
 CAP, WFS = "/wfs_node/capacity", "/wfs_node/wfs"
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 pytest.importorskip("rclpy")
 try:

@@ -16,10 +16,8 @@ SCALE = 0.002
 
 
 @pytest.fixture(scope="module")
-def cycles():
-    from wfs_ros.models import load_model
-
-    model = load_model("myoarm")
+def cycles(myoarm):
+    model = myoarm
     eng = CapacityEngine(model, WFSOptions(tol=5.0), directions=[[1, 0, 0]], warm=False)
     free = CapacityEngine(model, WFSOptions(tol=5.0, constraints="none"), warm=False)
     out = []
@@ -40,7 +38,8 @@ def test_parse_mode():
             parse_rerun_mode(bad)
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_off_is_noop(cycles):
     s = RerunSink("off")
     s.log_cycle(STAMP0, cycles[0][0])
@@ -61,7 +60,8 @@ def _rows(store, entity):
     return tbl, [stamps[i] for i in order], order
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_rrd_roundtrip(tmp_path, cycles):
     from rerun.chunk import RrdReader
 
@@ -138,7 +138,8 @@ def test_rrd_roundtrip(tmp_path, cycles):
     assert all(len(p) == 6 for p in tbl.column("Points3D:positions").to_pylist())
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
     """The node's rerun thread: submit never waits, a pending cycle is replaced (counted as
     skipped), the last one is logged at close, a failing sink does not stop the thread."""
@@ -193,7 +194,8 @@ def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
     assert len(boom) == 2 and w2.errors == 2 and w2.logged == 0
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_worker_sends_buffered_scalars_when_idle(tmp_path, cycles):
     """Cycles wait for a batch, but never longer than max_delay_s once the node goes quiet."""
     import time

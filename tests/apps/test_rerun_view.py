@@ -19,7 +19,7 @@ import pytest
 from tests.helpers import domain_ids
 from wfs_ros.sinks.rerun_sink import ENTITIES, entity_paths
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 (DOMAIN,) = domain_ids(1, 83, "WFS_TEST_VIEW_DOMAIN_ID")

@@ -21,7 +21,7 @@ pytest.importorskip("myo_sim")
 from wfs_ros.conventions import PAPER_POSTURES_DEG
 from wfs_ros.models import load_model
 
-pytestmark = pytest.mark.slow  # loads both models
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]  # and MoBL-ARMS (marked opensim by its fixture)
 
 
 @pytest.fixture(scope="module")

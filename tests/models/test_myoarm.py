@@ -12,14 +12,14 @@ from wfs_ros.models.base import glenoid_frame
 from wfs_ros.models.landmarks import derive_myoarm_landmarks, load_landmarks
 from wfs_ros.models.myoarm import MyoArmModel
 
-pytestmark = pytest.mark.slow  # loads MyoArm
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]
 
 H = 1e-6
 
 
 @pytest.fixture(scope="module")
-def model() -> MyoArmModel:
-    return load_model("myoarm")
+def model(myoarm) -> MyoArmModel:
+    return myoarm
 
 
 @pytest.fixture(scope="module")

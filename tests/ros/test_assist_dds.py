@@ -42,7 +42,7 @@ from wfs_ros.capacity import capacity_along
 from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, PAPER_POSTURES_DEG
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 # a posture and direction where the GH ellipse measure of the human's force stays below E_LIM,
 # so the utilization limit sets the split (the ellipse term: tests/unit/test_assist.py)

@@ -27,7 +27,7 @@ import pytest
 
 from tests.helpers import domain_ids
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 (DOMAIN,) = domain_ids(1, 86, "WFS_TEST_COLCON_DOMAIN_ID")

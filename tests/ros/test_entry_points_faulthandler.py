@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 (DOMAIN,) = domain_ids(1, 87, "WFS_TEST_CRASH_DOMAIN_ID")
 
 pytest.importorskip("rclpy")
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 PROBE = textwrap.dedent(
     """

@@ -45,7 +45,7 @@ def _env() -> dict:
     return env
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_capacity_consumer_runs(tmp_path):
     pytest.importorskip("rclpy")
     pytest.importorskip("wfs_msgs.msg", reason="wfs_msgs not built (scripts/build_msgs.sh)")

@@ -43,7 +43,7 @@ from wfs_ros.capacity import capacity_along
 from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, PAPER_POSTURES_DEG, Status
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 Q = np.radians(PAPER_POSTURES_DEG[next(iter(PAPER_POSTURES_DEG))])
 FRONT = np.asarray(NAMED_DIRECTIONS["front"], float)
@@ -148,13 +148,12 @@ def session(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def reference():
+def reference(myoarm):
     """The capacity core on the same posture and options (cold)."""
     from wfs_ros.core.engine import CapacityEngine
     from wfs_ros.core.problem import WFSOptions
-    from wfs_ros.models import load_model
 
-    return CapacityEngine(load_model("myoarm"), WFSOptions(tol=TOL), warm=False).compute(Q)
+    return CapacityEngine(myoarm, WFSOptions(tol=TOL), warm=False).compute(Q)
 
 
 def _nan_force_fields(a) -> bool:

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 if __name__ != "__main__":  # the child process gets its domain on the command line
     from tests.helpers import domain_ids

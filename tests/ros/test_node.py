@@ -72,7 +72,7 @@ def _stop(proc: subprocess.Popen) -> int:
 
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 
 class Checker(SpinningNode):

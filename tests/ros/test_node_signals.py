@@ -21,7 +21,7 @@ CONFIG = REPO / "config" / "wfs.yaml"
 (DOMAIN,) = domain_ids(1, 86, "WFS_TEST_SIGNAL_DOMAIN_ID")
 
 pytest.importorskip("rclpy")
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 PROBE = textwrap.dedent(
     """

@@ -28,7 +28,7 @@ except ModuleNotFoundError:
 from wfs_ros.conventions import COORDINATES, PAPER_POSTURES_DEG
 from wfs_ros.ros.convert import GEOMETRY_CODES
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 (DOMAIN,) = domain_ids(1, 81, "WFS_TEST_THREADS_DOMAIN_ID")
 N_INPUTS = 12

@@ -10,7 +10,7 @@ import pytest
 
 from tests.helpers import domain_ids
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 rclpy = pytest.importorskip("rclpy")
 (DOMAIN,) = domain_ids(1, 87, "WFS_TEST_PARAMS_DOMAIN_ID")
 

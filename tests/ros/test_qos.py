@@ -41,7 +41,7 @@ from wfs_ros.ros.convert import GEOMETRY_CODES
 from wfs_ros.ros.dds import loopback_env
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"

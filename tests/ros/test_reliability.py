@@ -617,7 +617,7 @@ def test_parameter_files_are_parsed_never_executed(tmp_path):
 
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 
 class Checker(SpinningNode):

@@ -21,7 +21,7 @@ from tests.helpers import domain_ids
 from wfs_ros.apps.playback.trajectory import paper_postures_trajectory, samples_as_records
 from wfs_ros.bags.bag import write_joint_states
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"

@@ -46,7 +46,7 @@ from wfs_ros.conventions import COORDINATES, NAMED_DIRECTIONS, Status
 from wfs_ros.core.frames import RigidTransform
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 
 def _env(domain: int) -> dict:
@@ -163,12 +163,11 @@ class Client(SpinningNode):
 
 
 @pytest.fixture(scope="module")
-def reference():
+def reference(myoarm):
     """The capacity core on the same model and options, cold: the thorax-frame truth."""
     from wfs_ros.core.problem import WFSOptions
-    from wfs_ros.models import load_model
 
-    return load_model("myoarm"), WFSOptions(tol=TOL)
+    return myoarm, WFSOptions(tol=TOL)
 
 
 def _cold(reference, q, directions, side="right"):

@@ -20,7 +20,7 @@ import pytest
 from tests.helpers import domain_ids
 from wfs_ros.conventions import Status
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 REPO = Path(__file__).resolve().parents[2]
 (DOMAIN,) = domain_ids(1, 82, "WFS_TEST_SOAK_DOMAIN_ID")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from wfs_ros.capacity import capacities_along, capacity_along, face_planes, has_capacity
-from wfs_ros.conventions import PAPER_POSTURES_DEG, Status
+from wfs_ros.conventions import Status
 
 
 def _answer(res, status=Status.OK):
@@ -22,16 +22,15 @@ def _answer(res, status=Status.OK):
 
 
 @pytest.fixture(scope="module")
-def computed():
+def computed(arm, arm_postures):
+    """Two answers of the synthetic arm (tests/unit/conftest.py) and their LPs."""
     from wfs_ros.core.engine import CapacityEngine
     from wfs_ros.core.problem import WFSOptions, build_lp
-    from wfs_ros.models import load_model
 
-    model = load_model("myoarm")
-    eng = CapacityEngine(model, WFSOptions(tol=1.0), warm=False)
+    eng = CapacityEngine(arm, WFSOptions(tol=1.0), warm=False)
     out = []
-    for name in ("posture1", "posture2"):
-        cyc = eng.compute(np.radians(PAPER_POSTURES_DEG[name]))
+    for q in arm_postures[1:]:
+        cyc = eng.compute(q)
         assert cyc.result.ok
         out.append((cyc, build_lp(cyc.state, eng.options)))
     return out

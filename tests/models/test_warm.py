@@ -18,14 +18,12 @@ def motion():
     return np.array([r.positions for r in recs])
 
 
-pytestmark = pytest.mark.slow  # loads MyoArm
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
-def model():
-    from wfs_ros.models import load_model
-
-    return load_model("myoarm")
+def model(myoarm):
+    return myoarm
 
 
 @pytest.mark.parametrize("stride", [1, 4])  # human speed and 4x faster

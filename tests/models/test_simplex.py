@@ -13,14 +13,12 @@ from wfs_ros.core.kernels.simplex import BAD_START, ITERATION_LIMIT, OPTIMAL, SI
 from wfs_ros.core.standard_form import standard_form
 from wfs_ros.lp import make_backend
 
-pytestmark = pytest.mark.slow  # loads MyoArm
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
-def model():
-    from wfs_ros.models import load_model
-
-    return load_model("myoarm")
+def model(myoarm):
+    return myoarm
 
 
 def _dirs(n, seed):

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from wfs_ros.core import WFSOptions, build_lp, compute_wfs
 from wfs_ros.core.constraints import GHCone
 
-pytestmark = pytest.mark.slow  # loads MyoArm
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]
 MODEL = None
 
 
@@ -79,12 +79,17 @@ def test_constrained_vertices_feasible_and_inside_unconstrained(q, b):
             assert fast <= exact + 1e-6 * scale
 
 
-@SETTINGS
-@given(q=postures())
-def test_hill_bounds_are_ordered_and_the_set_contains_passive_force(q):
+@pytest.fixture(scope="module")
+def hill_model():
     from wfs_ros.models import load_model
 
-    hill = load_model("myoarm", forces="hill").state(q)
+    return load_model("myoarm", forces="hill")
+
+
+@SETTINGS
+@given(q=postures())
+def test_hill_bounds_are_ordered_and_the_set_contains_passive_force(hill_model, q):
+    hill = hill_model.state(q)
     assert np.all(hill.t_min >= 0) and np.all(hill.t_min <= hill.t_max + 1e-9)
     res = compute_wfs(hill, WFSOptions(constraints="none", tol=5.0))
     assert res.status in ("ok", "infeasible", "degenerate")

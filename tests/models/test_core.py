@@ -12,14 +12,12 @@ from wfs_ros.core.exact import support_lp
 from wfs_ros.lp import make_backend
 
 MODES = ("none", "disloc", "disloc+comp")
-pytestmark = pytest.mark.slow  # loads MyoArm; tests/unit/test_ichm.py covers the same on the synthetic arm
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]  # tests/unit/test_ichm.py: the same on the synthetic arm
 
 
 @pytest.fixture(scope="module")
-def model():
-    from wfs_ros.models import load_model
-
-    return load_model("myoarm")
+def model(myoarm):
+    return myoarm
 
 
 @pytest.fixture(scope="module")
