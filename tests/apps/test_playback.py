@@ -660,6 +660,7 @@ def test_recorder_count_and_cli_override(tmp_path, ros_env):
     assert [r.stamp_ns for r in back] == [r.stamp_ns for r in _small_records(25)]
 
 
+@pytest.mark.slow  # three new processes
 def test_cli_help():
     for mod in ("wfs_ros.apps.playback.player", "wfs_ros.apps.playback.recorder"):
         res = subprocess.run([PY, "-m", mod, "--help"], cwd=str(REPO), capture_output=True, text=True, timeout=TIMEOUT)

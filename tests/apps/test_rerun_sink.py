@@ -227,7 +227,7 @@ def test_status_text_follows_the_status_not_the_solver_counters(tmp_path):
     assert cyc.result.ok
     path = tmp_path / "status.rrd"
     sink = RerunSink(f"file:{path}")
-    dt = 0.01  # 100 Hz
+    dt = 0.1  # 10 Hz: 9 cycles of each period with a new text that is not logged
     n = int(round(3 * STATUS_TEXT_PERIOD_S / dt))  # 3 periods of OK cycles, each with its own text
     for k in range(n):
         res = dataclasses.replace(cyc.result, detail=f"{k} LPs")
@@ -239,5 +239,5 @@ def test_status_text_follows_the_status_not_the_solver_counters(tmp_path):
     tbl, _, order = _rows(RrdReader(path).store(), "/status/text")
     lines = [tbl.column("TextLog:text").to_pylist()[i][0] for i in order]
     clamped = "; ".join(x for x in ("clamped to the model range: x", "ok", cyc.result.detail) if x)
-    want = ["ok: 0 LPs", "ok: 100 LPs", "ok: 200 LPs", "iteration_cap: time budget reached", f"clamped: {clamped}"]
+    want = ["ok: 0 LPs", "ok: 10 LPs", "ok: 20 LPs", "iteration_cap: time budget reached", f"clamped: {clamped}"]
     assert lines == want, lines

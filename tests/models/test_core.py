@@ -124,7 +124,9 @@ def test_gh_constraints_shrink_the_set(polytopes):
 # --- backends ------------------------------------------------------------------------------------
 def test_highs_and_osqp_agree(states):
     st = states["posture2"]
-    opts = WFSOptions(constraints="disloc+comp", tol=1.0)
+    # tol 3 N (about half the time of 1 N with OSQP): the claim, both within tol of the exact set and
+    # so of each other, is the same at any tolerance
+    opts = WFSOptions(constraints="disloc+comp", tol=3.0)
     a = compute_wfs(st, opts)
     b = compute_wfs(st, opts.with_(lp="osqp"))
     assert a.status == "ok" and b.status == "ok", (a.detail, b.detail)
@@ -138,7 +140,7 @@ def test_highs_and_osqp_agree(states):
     # lie slightly outside the true set.  Measured here: overshoot ~0.05 N; documented bound 0.5 N.
     print(f"OSQP vs HiGHS: support gap {gap:.3f} N, OSQP overshoot of the exact support {overshoot:.3f} N")
     assert overshoot <= 0.5
-    assert gap <= 1.0 + 0.5, f"HiGHS and OSQP polytopes differ by {gap:.3f} N"
+    assert gap <= opts.tol + 0.5, f"HiGHS and OSQP polytopes differ by {gap:.3f} N"
 
 
 def test_same_polytope_as_pycapacity(states):

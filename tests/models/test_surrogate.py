@@ -1,15 +1,20 @@
 """Surrogate of MoBL-ARMS against the exact OpenSim backend, and its cache.
 
-A coarse surrogate (``Settings.coarse()``: 20 deg shoulder grid) is built once per session into a
-temporary cache directory; the full-resolution figures come from scripts/check_surrogate.py.
-Skipped cleanly when the .osim file is absent or opensim is missing.
+A coarse surrogate (``Settings.coarse()``: 20 deg shoulder grid) is built once per version of the
+code that builds it (:func:`_build_digest`) and kept between sessions (:func:`cache_dir`); the
+full-resolution figures come from scripts/check_surrogate.py.  Skipped cleanly when the .osim file
+is absent or opensim is missing.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import shutil
 import warnings
+from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,9 +39,29 @@ BOX_LO = np.radians([-30, 20, -60, 20, -60, -5, -40])
 BOX_HI = np.radians([90, 110, 60, 120, 60, 15, 40])
 
 
+def _build_digest() -> str:
+    """sha256 (16 hex) of what a surrogate is built from: the package's model code, conventions and
+    the versions of numpy, scipy and opensim (the .osim file and the settings are in the cache key)."""
+    root = Path(__file__).resolve().parents[2] / "wfs_ros"
+    h = hashlib.sha256()
+    for f in sorted([root / "conventions.py", *(root / "models").rglob("*.py")]):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    for dist in ("numpy", "scipy", "opensim"):
+        try:
+            h.update(f"{dist} {metadata.version(dist)}".encode())
+        except metadata.PackageNotFoundError:
+            h.update(dist.encode())
+    return h.hexdigest()[:16]
+
+
 @pytest.fixture(scope="session")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("surrogates")
+def cache_dir():
+    """``$WFS_TEST_SURROGATE_CACHE`` or ``<surrogate cache>/tests``, then the build digest: building
+    the coarse surrogate takes minutes, so it is built again only when that code changes."""
+    base = os.environ.get("WFS_TEST_SURROGATE_CACHE") or str(sc.cache_dir() / "tests")
+    d = Path(base) / _build_digest()
+    d.mkdir(parents=True, exist_ok=True)
+    return d
 
 
 @pytest.fixture(scope="session")

@@ -60,6 +60,7 @@ def mapper(policy="clamp", joint_map=None):
 # -- never raises, always a status with a reason ------------------------------------------------
 
 
+@pytest.mark.slow  # 400 examples
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(names=any_names, positions=st.lists(any_float, max_size=12), policy=st.sampled_from(["clamp", "reject"]))
 def test_arbitrary_contents_never_raise(names, positions, policy):
@@ -361,6 +362,7 @@ _message = st.tuples(
 )
 
 
+@pytest.mark.slow  # 300 examples of up to 40 messages
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(msgs=st.lists(_message, min_size=1, max_size=40), policy=st.sampled_from(["clamp", "reject"]))
 def test_pipeline_properties(msgs, policy):
