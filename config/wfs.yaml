@@ -1,4 +1,4 @@
-# Parameters of wfs_node (the table: wfs_ros/ros/params.py; docs/node.md).  Load with
+# Parameters of wfs_node (the table: wfs_ros/ros/param_table.py; docs/node.md).  Load with
 #   wfs_node --ros-args --params-file config/wfs.yaml
 # Units: SI (N, m, s, rad).  Write floating-point values with a decimal point (1500.0, not
 # 1500): ROS 2 parameters are typed and the node refuses an integer where a double is declared.
@@ -35,7 +35,8 @@
     f_max: 1500.0              # N, maximum GH compression (disloc+comp)
     tol: 1.0                   # N, ICHM tolerance
     max_lps: 20000             # LP budget per cycle
-    time_budget: 0.008         # s of compute per cycle (0 = none): then the polytope found so far, STATUS_ITERATION_CAP
+    time_budget: 0.0           # s of polytope compute per cycle (0 = none: the next input cuts it)
+    lp_threads: 0             # compiled LP kernel threads (0 = the usable cores minus one)
     lp: highs                  # highs | osqp | scipy
     gravity: false             # include segment weights (the paper neglects them)
     warm_start: true           # seed each cycle with the previous one

@@ -42,10 +42,10 @@ from pathlib import Path
 import numpy as np
 
 from wfs_ros import limit_blas_threads
-from wfs_ros.apps.playback import bundled_recording
 from wfs_ros.atlas import build_spec, payloads
 from wfs_ros.atlas.pool import RayPool, SerialPool, init_ray
 from wfs_ros.atlas.store import PartStore
+from wfs_ros.bags import bundled_recording
 
 from common import load_average, load_line, machine_info, write_json
 

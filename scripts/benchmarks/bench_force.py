@@ -23,8 +23,8 @@ import time
 import numpy as np
 
 from wfs_ros import limit_blas_threads
-from wfs_ros.apps.playback import bundled_recording
-from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.bags import bundled_recording
+from wfs_ros.bags.bag import read_joint_states
 from wfs_ros.conventions import CONSTRAINT_MODES, CONSTRAINTS, TOL
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.force_analysis import ForceAnalyzer

@@ -195,8 +195,8 @@ def model_node_args(spec: str) -> list[str]:
 def run_one(args, name: str, tmp: Path, model: str = "myoarm") -> dict:
     import psutil
 
-    from wfs_ros.apps.playback import BUNDLED_RECORDING
-    from wfs_ros.apps.playback.bag import read_joint_states
+    from wfs_ros.bags import BUNDLED_RECORDING
+    from wfs_ros.bags.bag import read_joint_states
 
     bag = recording_bag(name, tmp, BUNDLED_RECORDING.parent)
     name = bag.name
@@ -306,7 +306,7 @@ def run_one(args, name: str, tmp: Path, model: str = "myoarm") -> dict:
 def recording_bag(name: str, tmp: Path, bundled: Path) -> Path:
     """The bag of a recording name: a bundled one, ``smooth_reach`` (written here at 100 Hz) or a path."""
     if name == "smooth_reach":
-        from wfs_ros.apps.playback.bag import write_joint_states
+        from wfs_ros.bags.bag import write_joint_states
         from wfs_ros.conventions import COORDINATES
 
         out = tmp / "smooth_reach"
@@ -322,7 +322,7 @@ def recording_bag(name: str, tmp: Path, bundled: Path) -> Path:
 
 
 def _record(stamp: int, names, q):
-    from wfs_ros.apps.playback.bag import JointStateRecord
+    from wfs_ros.bags.bag import JointStateRecord
 
     return JointStateRecord(stamp, stamp, tuple(names), np.asarray(q, float), np.zeros(len(q)))
 
@@ -510,15 +510,15 @@ def node_options(node_args):
     """The WFSOptions the node runs with: config/wfs.yaml, then the ``--node-arg`` overrides."""
     import yaml
 
-    from wfs_ros.ros import params
+    from wfs_ros.ros import param_table
 
-    v = {p.name: p.default for p in params.PARAMETERS}
+    v = {p.name: p.default for p in param_table.PARAMETERS}
     v.update(yaml.safe_load((REPO / "config" / "wfs.yaml").read_text())["/**"]["ros__parameters"])
     for a in node_args:
         name, raw = a.split(":=", 1)
         if name in v:
             v[name] = yaml.safe_load(raw)
-    return params.build_runtime_config(v).options
+    return param_table.build_runtime_config(v).options
 
 
 def core_on(Q, options, model: str = "myoarm") -> dict:

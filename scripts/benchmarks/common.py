@@ -104,8 +104,8 @@ def motion_sets(extra: Sequence[str | Path] = (), reach_step_deg: float = 0.05) 
     """The postures (rad, ``(n, 7)``) of the motion the benchmarks replay: the bundled real-motion
     and paper-posture recordings, the smooth reach, and each recording of ``extra`` (paths to
     rosbag2 JointState recordings, e.g. a held-out set) under its folder name."""
-    from wfs_ros.apps.playback import BUNDLED_RECORDING
-    from wfs_ros.apps.playback.bag import read_joint_states
+    from wfs_ros.bags import BUNDLED_RECORDING
+    from wfs_ros.bags.bag import read_joint_states
 
     out = {}
     for name in ("real_motion", "paper_postures"):

@@ -16,17 +16,6 @@ import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
-from wfs_ros.apps.playback import BUNDLED_RECORDING, bundled_recording
-from wfs_ros.apps.playback.bag import (
-    JOINT_STATE_TYPE,
-    BagError,
-    bag_info,
-    deserialize_joint_state,
-    read_joint_states,
-    read_serialized,
-    serialize_joint_state,
-    write_joint_states,
-)
 from wfs_ros.apps.playback.player import build_schedule
 from wfs_ros.apps.playback.trajectory import (
     JOINT_LIMITS_RAD,
@@ -35,6 +24,9 @@ from wfs_ros.apps.playback.trajectory import (
     posture_rad,
     samples_as_records,
 )
+from wfs_ros.bags import BUNDLED_RECORDING, bundled_recording
+from wfs_ros.bags.bag import bag_info, read_joint_states, read_serialized, write_joint_states
+from wfs_ros.bags.msgtypes import JOINT_STATE_TYPE, BagError, deserialize_joint_state, serialize_joint_state
 from wfs_ros.conventions import COORDINATES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -396,7 +388,7 @@ def _json_line(out: str) -> dict:
     return json.loads(lines[-1])
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_delivers_every_message_in_order(tmp_path, ros_env):
     recs = _small_records(200)
     write_joint_states(tmp_path / "small", recs)
@@ -437,7 +429,7 @@ def test_player_delivers_every_message_in_order(tmp_path, ros_env):
     assert summary["lateness_us"]["min"] >= 0.0
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_restamp_loop_and_sigint(tmp_path, ros_env):
     recs = _small_records(50)
     write_joint_states(tmp_path / "tiny", recs)
@@ -481,7 +473,7 @@ def test_player_restamp_loop_and_sigint(tmp_path, ros_env):
     assert abs(stamps[0] - recs[0].stamp_ns) > 10**15  # not the recorded stamps
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_skips_invalid_messages(tmp_path, ros_env):
     good = [serialize_joint_state(1000 + i, ["a"], [float(i)]) for i in range(3)]
     _write_foreign_bag(tmp_path / "bad", "/js", JOINT_STATE_TYPE, [good[0], b"\x00\x01\x00\x00\xff", good[1], good[2]])
@@ -520,7 +512,7 @@ def test_empty_bag_info(tmp_path):
     assert read_joint_states(tmp_path / "e") == []
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_player_wait_subscribers_timeout(tmp_path, ros_env):
     write_joint_states(tmp_path / "w", _small_records(5))
     rc, out, err = _finish(
@@ -543,7 +535,7 @@ def test_player_wait_subscribers_timeout(tmp_path, ros_env):
     assert rc == 3 and "0 of 1 subscribers matched" in err
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_recorder_records_a_player_run(tmp_path, ros_env):
     recs = _small_records(200)
     write_joint_states(tmp_path / "src", recs)
@@ -619,7 +611,7 @@ def test_recorder_records_a_player_run(tmp_path, ros_env):
     assert abs(recv[0] - time.time_ns()) < 120 * 10**9  # receive times are the wall clock of the run
 
 
-@pytest.mark.ros
+@pytest.mark.dds
 def test_recorder_count_and_cli_override(tmp_path, ros_env):
     """--count stops the recorder by itself; a CLI option beats the ROS parameter."""
     write_joint_states(tmp_path / "src", _small_records(40))
@@ -668,6 +660,7 @@ def test_recorder_count_and_cli_override(tmp_path, ros_env):
     assert [r.stamp_ns for r in back] == [r.stamp_ns for r in _small_records(25)]
 
 
+@pytest.mark.slow  # three new processes
 def test_cli_help():
     for mod in ("wfs_ros.apps.playback.player", "wfs_ros.apps.playback.recorder"):
         res = subprocess.run([PY, "-m", mod, "--help"], cwd=str(REPO), capture_output=True, text=True, timeout=TIMEOUT)

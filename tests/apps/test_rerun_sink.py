@@ -17,10 +17,8 @@ SCALE = 0.002
 
 
 @pytest.fixture(scope="module")
-def cycles():
-    from wfs_ros.models import load_model
-
-    model = load_model("myoarm")
+def cycles(myoarm):
+    model = myoarm
     eng = CapacityEngine(model, WFSOptions(tol=5.0), directions=[[1, 0, 0]], warm=False)
     free = CapacityEngine(model, WFSOptions(tol=5.0, constraints="none"), warm=False)
     out = []
@@ -41,7 +39,8 @@ def test_parse_mode():
             parse_rerun_mode(bad)
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_off_is_noop(cycles):
     s = RerunSink("off")
     s.log_cycle(STAMP0, cycles[0][0])
@@ -62,7 +61,8 @@ def _rows(store, entity):
     return tbl, [stamps[i] for i in order], order
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_rrd_roundtrip(tmp_path, cycles):
     from rerun.chunk import RrdReader
 
@@ -139,7 +139,8 @@ def test_rrd_roundtrip(tmp_path, cycles):
     assert all(len(p) == 6 for p in tbl.column("Points3D:positions").to_pylist())
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
     """The node's rerun thread: submit never waits, a pending cycle is replaced (counted as
     skipped), the last one is logged at close, a failing sink does not stop the thread."""
@@ -194,7 +195,8 @@ def test_worker_newest_only_and_drains_at_close(tmp_path, cycles):
     assert len(boom) == 2 and w2.errors == 2 and w2.logged == 0
 
 
-@pytest.mark.slow  # MyoArm cycles
+@pytest.mark.myoarm
+@pytest.mark.slow
 def test_worker_sends_buffered_scalars_when_idle(tmp_path, cycles):
     """Cycles wait for a batch, but never longer than max_delay_s once the node goes quiet."""
     import time
@@ -226,7 +228,7 @@ def test_status_text_follows_the_status_not_the_solver_counters(tmp_path):
     assert cyc.result.ok
     path = tmp_path / "status.rrd"
     sink = RerunSink(f"file:{path}")
-    dt = 0.01  # 100 Hz
+    dt = 0.1  # 10 Hz: 9 cycles of each period with a new text that is not logged
     n = int(round(3 * STATUS_TEXT_PERIOD_S / dt))  # 3 periods of OK cycles, each with its own text
     for k in range(n):
         res = dataclasses.replace(cyc.result, detail=f"{k} LPs")
@@ -238,5 +240,5 @@ def test_status_text_follows_the_status_not_the_solver_counters(tmp_path):
     tbl, _, order = _rows(RrdReader(path).store(), "/status/text")
     lines = [tbl.column("TextLog:text").to_pylist()[i][0] for i in order]
     clamped = "; ".join(x for x in ("clamped to the model range: x", "ok", cyc.result.detail) if x)
-    want = ["ok: 0 LPs", "ok: 100 LPs", "ok: 200 LPs", "iteration_cap: time budget reached", f"clamped: {clamped}"]
+    want = ["ok: 0 LPs", "ok: 10 LPs", "ok: 20 LPs", "iteration_cap: time budget reached", f"clamped: {clamped}"]
     assert lines == want, lines

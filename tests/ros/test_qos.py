@@ -41,7 +41,7 @@ from wfs_ros.ros.convert import GEOMETRY_CODES
 from wfs_ros.ros.dds import loopback_env
 from wfs_ros.ros.spinning import SpinningNode, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.dds
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "wfs.yaml"
@@ -248,7 +248,7 @@ def test_qos_overrides_take_effect(tmp_path):
 
 
 def _bag(path: Path, stamps, qs) -> None:
-    from wfs_ros.apps.playback.bag import JointStateRecord, write_joint_states
+    from wfs_ros.bags.bag import JointStateRecord, write_joint_states
 
     write_joint_states(path, [JointStateRecord(s, s, COORDINATES, q, np.zeros(7)) for s, q in zip(stamps, qs)])
 

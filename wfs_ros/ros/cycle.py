@@ -55,7 +55,7 @@ from .convert import (
 )
 from .frames import OutputFrame, PoseBuffer, express, resolve
 from .inputs import Decision, InputPipeline, LatestSlot
-from .params import RuntimeConfig
+from .param_table import RuntimeConfig
 from .stamps import DUPLICATE, stamp_to_ns
 from .stats import Count, NodeStats, force_count
 from .wrench import WrenchBuffer

@@ -33,7 +33,8 @@ from wfs_msgs.srv import MaxForce
 from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import Status
 from ..core.engine import CapacityEngine
-from . import endpoints, params, startup
+from ..core.threads import set_lp_threads
+from . import endpoints, param_table, params, startup
 from .cycle import CycleWorker, Item, StageTrace
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
@@ -41,7 +42,7 @@ from .frames import PoseBuffer
 from .inputs import CopyFilter, InputPipeline
 from .joints import JointMapper, parse_joint_map
 from .loop import spin, take
-from .params import StartupError
+from .param_table import StartupError
 from .service import answer_max_force
 from .stamps import StampGate
 from .stats import Count, NodeStats
@@ -54,7 +55,7 @@ class WFSNode(Node):
 
     def __init__(self, node_name: str = "wfs_node", argv: list | None = None, **kwargs):
         """``argv``: the process' command line, to check that every ``-p NAME:=VALUE`` was applied."""
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, automatically_declare_parameters_from_overrides=True, **kwargs)
         self.worker = self.sink = self.rerun = None
         self._closed = False
         params.declare(self)
@@ -63,7 +64,11 @@ class WFSNode(Node):
         self.fqn = self.get_fully_qualified_name()
         self.side = str(v["side"])
         try:
-            cfg = params.build_runtime_config(v, self.fqn)
+            cfg = param_table.build_runtime_config(v, self.fqn)
+        except ValueError as exc:
+            raise StartupError(f"bad parameters: {exc}") from exc
+        try:
+            self.lp_threads = set_lp_threads(int(v["lp_threads"]))  # this thread runs every cycle
         except ValueError as exc:
             raise StartupError(f"bad parameters: {exc}") from exc
         t0 = time.perf_counter()
@@ -131,7 +136,8 @@ class WFSNode(Node):
         o, q = cfg.options, endpoints.qos_text
         self.get_logger().info(
             f"model {self.model_name} ({len(getattr(self.model, 'muscles', ()))} muscles); constraints "
-            f"{o.constraints}, tol {o.tol} N, lp {o.lp}, warm {self.engine.warm}; {self.side} arm; input "
+            f"{o.constraints}, tol {o.tol} N, lp {o.lp} on {self.lp_threads} thread(s), warm {self.engine.warm}; "
+            f"{self.side} arm; input "
             f"{self.sub.topic_name} ({q(self.sub)}{' + best effort' if self.sub_best_effort else ''})"
             f" -> {self.pub_capacity.topic_name} ({q(self.pub_capacity)}), {self.pub_wfs.topic_name} "
             f"in frame {cfg.frame_id}"
@@ -153,7 +159,7 @@ class WFSNode(Node):
         return take(self.sub_wrench, lambda msg, _info: self._on_wrench(msg), self.get_logger(), limit)
 
     @property
-    def config(self) -> params.RuntimeConfig:
+    def config(self) -> param_table.RuntimeConfig:
         return self.worker.config
 
     # -- callbacks: each hands off or answers, none computes a polytope ------------------------------
@@ -194,7 +200,7 @@ class WFSNode(Node):
 
     def _on_set_parameters(self, changed):
         try:
-            cfg = params.changed_config(params.values(self), changed, self.fqn)
+            cfg = param_table.changed_config(params.values(self), changed, self.fqn)
         except Exception as exc:  # noqa: BLE001 - any invalid value: refused with the reason
             return SetParametersResult(successful=False, reason=f"refused: {exc}")
         self.worker.set_config(cfg)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.apps.playback import bundled_recording
-from wfs_ros.apps.playback.bag import read_joint_states
+from wfs_ros.bags import bundled_recording
+from wfs_ros.bags.bag import read_joint_states
 from wfs_ros.core.engine import CapacityEngine
 from wfs_ros.core.exact import support_lp
 from wfs_ros.core.problem import WFSOptions, build_lp
@@ -19,14 +19,12 @@ def motion():
     return np.array([r.positions for r in recs])
 
 
-pytestmark = pytest.mark.slow  # loads MyoArm
+pytestmark = [pytest.mark.myoarm, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
-def model():
-    from wfs_ros.models import load_model
-
-    return load_model("myoarm")
+def model(myoarm):
+    return myoarm
 
 
 @pytest.mark.parametrize("stride", [1, 4])  # human speed and 4x faster
