@@ -2,7 +2,7 @@
 """Make the bundled recording ``wfs_ros/data/recordings/real_motion`` from CMU motion capture.
 
 Sources: BVH conversions of trials of the CMU Graphics Lab Motion Capture Database, in three
-skeletons (see ``SOURCES``, ``TRIALS`` and docs/motion_data.md):
+skeletons (see ``SOURCES``, ``TRIAL_SETS`` and docs/motion_data.md):
 
 * ``iclone``: ``DragonForgedTheArtist/IClone-CMU-Mocap`` (Character-Creator ``CC_Base_*``
   skeleton, 60 frames/s);
@@ -38,6 +38,7 @@ Pipeline (right arm):
    differences, written with :class:`wfs_ros.apps.playback.bag.BagWriter`.
 
 Run:  .venv/bin/python scripts/tools/make_real_motion.py --iclone DIR --atk DIR --gz DIR
+      .venv/bin/python scripts/tools/make_real_motion.py --set holdout --iclone DIR --output DIR
 """
 
 from __future__ import annotations
@@ -168,6 +169,28 @@ TRIALS: tuple[Trial, ...] = (
     Trial("14_04", "drink soda, screw on bottlecap", "atk", "motions/14/14_04.bvh", first=10),
     Trial("14_12", "wash windows", "atk", "motions/14/14_12.bvh", first=10),
 )
+
+#: Held-out set: CMU trials never tuned on (subjects 01 and 05, and subject 02 sword fighting), for
+#: measuring speed on motion nobody tuned on; it is not bundled (docs/motion_data.md, "Held-out set").
+HOLDOUT: tuple[Trial, ...] = (
+    Trial(
+        "01_14",
+        "playground - climb, jump down, dangle, legs push off against",
+        "iclone",
+        "All_BVH/subjects/001/001_14.bvh",
+    ),
+    Trial("05_02", "dance - expressive arms, pirouette", "iclone", "All_BVH/subjects/005/005_02.bvh"),
+    Trial(
+        "05_12",
+        "dance - arms held high, pointe tendue a terre, upper body rotation",
+        "iclone",
+        "All_BVH/subjects/005/005_12.bvh",
+    ),
+    Trial("02_07", "swordplay", "iclone", "All_BVH/subjects/002/002_07.bvh"),
+)
+
+#: the trial sets the script makes; ``real_motion`` is the bundled one
+TRIAL_SETS: dict[str, tuple[Trial, ...]] = {"real_motion": TRIALS, "holdout": HOLDOUT}
 
 
 # --------------------------------------------------------------------------- BVH
@@ -530,13 +553,33 @@ def min_jerk(q0: np.ndarray, q1: np.ndarray, n: int) -> np.ndarray:
 # --------------------------------------------------------------------------- main
 
 
-def main() -> int:
+def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, tuple[Trial, ...]]:
+    """The command line and the trials it selects.
+
+    ``--set`` names a trial set (default ``real_motion``, written to the bundled recording);
+    any other set needs ``--output``, so it never replaces the bundled recording.  Only the
+    checkouts of the sources the set reads are required.
+    """
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     for key, src in SOURCES.items():
-        ap.add_argument(f"--{key}", type=Path, required=True, metavar="DIR", help=f"checkout of {src.repo}")
-    ap.add_argument("--output", type=Path, default=DEFAULT_OUTPUT, help="bag directory to (re)create")
+        ap.add_argument(f"--{key}", type=Path, default=None, metavar="DIR", help=f"checkout of {src.repo}")
+    ap.add_argument("--set", choices=sorted(TRIAL_SETS), default="real_motion", help="trial set to convert")
+    ap.add_argument("--output", type=Path, default=None, help=f"bag directory to (re)create [{DEFAULT_OUTPUT}]")
     ap.add_argument("--stats-json", type=Path, default=None, help="also write the statistics here")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
+    trials = TRIAL_SETS[args.set]
+    if args.output is None:
+        if args.set != "real_motion":
+            ap.error(f"--set {args.set} needs --output (only the bundled set is written to {DEFAULT_OUTPUT})")
+        args.output = DEFAULT_OUTPUT
+    missing = [f"--{key}" for key in sorted({tr.source for tr in trials}) if getattr(args, key) is None]
+    if missing:
+        ap.error(f"--set {args.set} reads {', '.join(missing)}: the argument is required")
+    return args, trials
+
+
+def main() -> int:
+    args, trials = parse_args()
 
     from wfs_ros.apps.playback.bag import BagWriter, bag_info, read_joint_states
     from wfs_ros.models.base import COORDINATES
@@ -551,7 +594,7 @@ def main() -> int:
     resid_all = []
     written_resid: list[np.ndarray] = []
     q_end = None
-    for tr in TRIALS:
+    for tr in trials:
         trial, desc = tr.cmu_trial, tr.description
         path = getattr(args, tr.source) / tr.path
         if not path.is_file():
@@ -626,7 +669,7 @@ def main() -> int:
     n = Q.shape[0]
     stamps = STAMP0_NS + np.arange(n, dtype=np.int64) * 10_000_000
     names = list(COORDINATES)
-    used = sorted({tr.source for tr in TRIALS})
+    used = sorted({tr.source for tr in trials})
     custom = {
         "wfs_ros.source": "CMU Graphics Lab Motion Capture Database (mocap.cs.cmu.edu), BVH conversions from "
         + ", ".join(f"github.com/{SOURCES[k].repo}" for k in used),
