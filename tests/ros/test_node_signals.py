@@ -30,10 +30,10 @@ PROBE = textwrap.dedent(
     signum, config = int(sys.argv[1]), sys.argv[2]
     seen = {}
     inner = wfs_node.spin
-    def spin(executor, node, **kw):
+    def spin(executor, *args, **kw):
         seen["spinning"] = True
         threading.Timer(0.3, os.kill, (os.getpid(), signum)).start()
-        inner(executor, node, **kw)
+        inner(executor, *args, **kw)
         seen["context_ok_after_spin"] = executor.context.ok()
     wfs_node.spin = spin
     rc = wfs_node.main(["wfs_node", "--ros-args", "--params-file", config])

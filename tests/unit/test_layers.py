@@ -72,7 +72,7 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
 #: import circles between modules that are known and waiting for a change in a file of the lead's:
 #: ros.loop annotates ``spin``'s node argument with ros.node.WFSNode (an import under TYPE_CHECKING)
 #: while ros.node imports ros.loop.  A circle that disappears must be removed from here too.
-KNOWN_CIRCLES: set[frozenset[str]] = {frozenset({"wfs_ros.ros.loop", "wfs_ros.ros.node"})}
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 
 def _module_name(path: Path) -> str:

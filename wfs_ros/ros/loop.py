@@ -8,12 +8,13 @@ wait, ~0.3 ms of Python each: too slow for 1 kHz input).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from rclpy.executors import ConditionReachedException, ShutdownException, TimeoutException
 
 if TYPE_CHECKING:
-    from .node import WFSNode
+    from .cycle import CycleWorker
 
 
 def take(sub, callback, logger, limit: int | None = None) -> int:
@@ -51,24 +52,32 @@ def run_ready(executor, timeout: float | None, limit: int = 1000) -> int:
     return n
 
 
-def spin(executor, node: WFSNode, idle_timeout: float = 0.1, stop=None) -> None:
+def spin(
+    executor,
+    worker: CycleWorker,
+    take_inputs: Callable[[], int],
+    take_wrenches: Callable[[], int],
+    idle_timeout: float = 0.1,
+    stop=None,
+) -> None:
     """The node's loop, on the calling thread: the ready callbacks (inputs into the slot, the
-    service, the timer, parameters), then one cycle on the newest input; again.  The computation
-    and the ROS work never run at the same time, so no thread waits for the GIL; the inputs that
-    arrive during a cycle wait in the subscriptions' queues (``qos_depth``) and are all taken
-    right after it.  Returns when the context shuts down (or ``stop``, a threading.Event, is set)."""
-    worker = node.worker
+    service, the timer, parameters), then one cycle of ``worker`` on the newest input; again.
+    ``take_inputs`` / ``take_wrenches`` empty the input and hand-wrench subscriptions' queues.
+    The computation and the ROS work never run at the same time, so no thread waits for the GIL;
+    the inputs that arrive during a cycle wait in the subscriptions' queues (``qos_depth``) and
+    are taken right after it, or by the cycle's own polls between LP batches.  Returns when the
+    context shuts down (or ``stop``, a threading.Event, is set)."""
     while executor.context.ok() and not (stop is not None and stop.is_set()):
         due = worker.due_in()
         if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
             run_ready(executor, idle_timeout if due is None else min(due, idle_timeout), limit=1)
-            node.take_inputs()
-            node.take_wrenches()
+            take_inputs()
+            take_wrenches()
             worker.answer_superseded()
         else:
-            node.take_inputs()  # everything that arrived during the last cycle, at once
+            take_inputs()  # everything that arrived during the last cycle, at once
             worker.answer_superseded()
             run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
-            node.take_inputs()
-            node.take_wrenches()
+            take_inputs()
+            take_wrenches()
             worker.run_pending()

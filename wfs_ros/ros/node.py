@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     previous = {s: signal.signal(s, lambda _signum, _frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     rc = 0
     try:
-        spin(executor, node, stop=stop)
+        spin(executor, node.worker, node.take_inputs, node.take_wrenches, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

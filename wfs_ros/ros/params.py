@@ -13,7 +13,6 @@ import numpy as np
 from .param_table import BY_NAME, PARAMETERS, Param, StartupError, one_of
 
 
-
 def _descriptor(p: Param):
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
