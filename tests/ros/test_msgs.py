@@ -127,8 +127,11 @@ def make_capacity(WrenchCapacity):
     m = WrenchCapacity()
     m.header.stamp.sec, m.header.stamp.nanosec = STAMP
     m.header.frame_id = "thorax"
-    m.status = WrenchCapacity.STATUS_ITERATION_CAP
-    m.status_text = "tolerance 2.5 N not reached (caf\u00e9 \u2713 utf-8)"
+    m.status = WrenchCapacity.STATUS_INPUT_CLAMPED
+    m.status_text = "clamped: elbow_flexion; ok (caf\u00e9 \u2713 utf-8)"
+    m.capacities_exact = True
+    m.polytope_stamp.sec, m.polytope_stamp.nanosec = STAMP[0], STAMP[1] - 10_000_000
+    m.polytope_status = WrenchCapacity.STATUS_ITERATION_CAP
     m.tolerance_reached = 2.5
     m.compute_time = 0.0123
     m.warm_start = True
@@ -311,9 +314,12 @@ EXPECTED_CAPACITY_FIELDS = {
     "header": "std_msgs/Header",
     "status": "uint8",
     "status_text": "string",
-    "tolerance_reached": "double",
+    "capacities_exact": "boolean",
     "compute_time": "double",
     "warm_start": "boolean",
+    "polytope_stamp": "builtin_interfaces/Time",
+    "polytope_status": "uint8",
+    "tolerance_reached": "double",
     "hand_position": "geometry_msgs/Point",
     "named_directions": "sequence<string>",
     "named_capacities": "sequence<double>",

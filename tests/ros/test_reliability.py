@@ -150,15 +150,21 @@ class InProc:
         n0, c0 = len(self.answers), len(self.capacities)
         self.node.process_now(_joint_state(self.stamp() if stamp is None else stamp, names, positions))
         out, caps = self.answers[n0:], self.capacities[c0:]
-        assert [(_stamp(c), c.status, c.status_text) for c in caps] == [
-            (_stamp(a), a.status, a.status_text) for a in out
-        ]
+        assert [_stamp(c) for c in caps] == [_stamp(a) for a in out]
         for a, c in zip(out, caps):
-            if a.status in GEOMETRY_CODES:
-                assert list(c.face_planes) == list(a.face_planes) and list(c.capacities) == list(a.capacities)
-                assert c.tolerance_reached == a.tolerance_reached and c.warm_start == a.warm_start
+            if c.capacities_exact:  # computed: the exact capacities of stage 1 on both answers
+                assert c.status in (W.STATUS_OK, W.STATUS_INPUT_CLAMPED), (c.status, c.status_text)
+                if a.status in GEOMETRY_CODES:  # a polytope that failed has a status-only answer
+                    assert list(c.capacities) == list(a.capacities)
+                    assert list(c.named_capacities) == list(a.named_capacities)
+                # the compact answer carries the newest polytope finished before it: an earlier cycle's
+                p = c.polytope_stamp.sec * 1_000_000_000 + c.polytope_stamp.nanosec
+                assert (p > 0 and p != _stamp(c)) if len(c.face_planes) else p == 0
             else:
+                assert (c.status, c.status_text) == (a.status, a.status_text)
                 assert _no_capacity(c), (c.status, c.status_text)
+                assert a.status not in GEOMETRY_CODES
+        self.polytope_of = {_stamp(a): a for a in out}
         return out
 
     def one(self, **kw):
@@ -230,15 +236,16 @@ def _fault_then_recover(ip, mode, after, expect_status):
     eng = ip.node.engine
     ip.one()
     ip.one()  # now warm (at Q1)
-    latest_before = ip.node.worker.latest
     faulty = FaultyBackend(make_backend("highs"), mode, after=after)
-    eng.backend = faulty
-    a = ip.one(positions=Q2)  # a posture jump: LPs are solved (a warm cycle may need none)
+    eng.set_backend(faulty)  # the polytope's backend: the exact capacities of stage 1 are not affected
+    a = ip.one(positions=Q2)  # cold: the polytope's LPs go through the backend
     assert faulty.calls > after, "the fault was not reached"
     assert a.status in expect_status, (a.status, a.status_text)
     assert a.status not in GEOMETRY_CODES and _no_geometry(a), "a failed cycle must not carry a polytope"
     assert a.status_text
-    assert ip.node.worker.latest is latest_before  # the service keeps answering at the last good posture
+    cap = ip.capacities[-1]  # the capacity answer of that stamp: exact, before the polytope failed
+    assert _stamp(cap) == _stamp(a) and cap.capacities_exact and cap.status == W.STATUS_OK
+    assert ip.node.worker.latest[0] == _stamp(a)  # the service answers at that posture (its LPs are exact)
     assert eng.backend is not faulty, "after a solver fault the LP backend is replaced"
     b = ip.one(positions=Q2)  # recovers, cold
     assert b.status in (W.STATUS_OK, W.STATUS_ITERATION_CAP) and len(b.vertices) >= 12, b.status_text
@@ -319,7 +326,7 @@ def test_osqp_not_converged_then_recovers(inproc):
         ip.node.worker.apply_config(ip.node.config)  # what the next cycle would do first: the OSQP backend
         assert isinstance(ip.node.engine.backend, OsqpBackend)
         stopped = OsqpBackend(max_iter=3, polishing=False)
-        ip.node.engine.backend = stopped
+        ip.node.engine.set_backend(stopped)
         a = ip.one(positions=Q2)
         assert a.status == W.STATUS_SOLVER_FAILURE and _no_geometry(a), (a.status, a.status_text)
         assert "maximum iterations" in a.status_text.lower() or "not" in a.status_text.lower()
@@ -397,7 +404,7 @@ def test_fast_message_builders_roundtrip(inproc):
     from wfs_msgs.msg import WrenchCapacity
 
     from wfs_ros.capacity import capacities_along
-    from wfs_ros.ros.convert import capacity_message, jrf_vertex_index, polytope_marker, wfs_message
+    from wfs_ros.ros.convert import PolytopeFaces, capacity_message, polytope_marker, wfs_message
 
     cyc = inproc.node.engine.compute(Q1)
     res = cyc.result
@@ -423,18 +430,17 @@ def test_fast_message_builders_roundtrip(inproc):
     assert np.array_equal(m.capacities, cyc.capacities) and np.array_equal(m.coordinates, cyc.q)
     D = inproc.node.engine.directions
     assert np.array_equal(np.array(m.directions).reshape(-1, 3), D)
-    jd = np.array([0.0, 0.0, 1.0])
+    faces = PolytopeFaces.of(cyc, 122)
     c = deserialize_message(
-        serialize_message(capacity_message(cyc, 123, frame_id="f", directions=D, jrf_direction=jd)), WrenchCapacity
+        serialize_message(capacity_message(cyc, 123, frame_id="f", directions=D, polytope=faces)), WrenchCapacity
     )
-    assert c.status == W.STATUS_OK and list(c.face_planes) == list(m.face_planes)
+    assert c.status == W.STATUS_OK and c.capacities_exact and list(c.face_planes) == list(m.face_planes)
+    assert c.polytope_stamp.nanosec == 122 and c.polytope_status == m.status
     assert np.array_equal(c.capacities, cyc.capacities) and np.array_equal(np.array(c.directions).reshape(-1, 3), D)
     assert list(c.named_capacities) == list(m.named_capacities) and list(c.named_directions) == list(m.named_directions)
-    assert np.array_equal(capacities_along(c, D), cyc.capacities)
-    i = jrf_vertex_index(res, jd)
-    assert res.vertices[i] @ jd == np.max(res.vertices @ jd)
-    assert np.array_equal([c.gh_jrf.x, c.gh_jrf.y, c.gh_jrf.z], res.jrf_world[i])
-    assert c.tolerance_reached == res.tol_reached and c.compute_time == cyc.timings["total"]
+    assert np.array_equal(capacities_along(c, D), cyc.capacities)  # the exact values along the configured ones
+    assert np.array_equal([c.gh_jrf.x, c.gh_jrf.y, c.gh_jrf.z], cyc.jrf_world)
+    assert c.tolerance_reached == res.tol_reached and c.compute_time == cyc.timings["stage1"]
     assert np.array_equal([c.hand_position.x, c.hand_position.y, c.hand_position.z], cyc.state.hand)
     mk = deserialize_message(serialize_message(polytope_marker(cyc, 5, frame_id="f", scale_m_per_n=0.002)), Marker)
     want = cyc.state.hand + 0.002 * res.vertices[res.faces.reshape(-1)]
@@ -768,7 +774,10 @@ def test_bursts_at_1khz_and_pauses(tmp_path):
     print("bursts:", report, "diagnostics:", {k: d[k] for k in ("received", "answered", "not_answered", "in_flight")})
     # every input accounted for: received by the node, exactly one answer each
     assert all(len(chk.answers[s]) == 1 and len(chk.capacities[s]) == 1 for s in stamps_all)
-    assert all(chk.answers[s][0][1] == chk.capacities[s][0][1] for s in stamps_all)
+    # the same status on both answers, but a computed input's polytope may be cut (ITERATION_CAP) by the next one
+    for s in stamps_all:
+        a, c = chk.answers[s][0][1], chk.capacities[s][0][1]
+        assert a == c or (c in (W.STATUS_OK, W.STATUS_INPUT_CLAMPED) and a == W.STATUS_ITERATION_CAP), (a, c)
     assert int(d["received"]) == len(stamps_all) and int(d["answered"]) == len(stamps_all), d
     assert int(d["in_flight"]) == 0 and int(d["not_answered"]) == 0, d
     statuses = [v[0][1] for v in chk.answers.values()]

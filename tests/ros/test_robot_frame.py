@@ -179,25 +179,28 @@ def _cold(reference, q, directions, side="right"):
 
 
 def _check_rotated(cap, full, ref, T: RigidTransform, directions_base):
-    """An answer in base_link equals the thorax-frame result ``ref`` turned by ``T``."""
+    """An answer in base_link equals the thorax-frame result ``ref`` turned by ``T``: the exact
+    capacities of the compact answer, the polytope of the full one (its stamp's, final)."""
     assert cap.header.frame_id == "base_link" and full.header.frame_id == "base_link"
-    assert cap.status == Status.OK.code, cap.status_text
+    assert cap.status == Status.OK.code and cap.capacities_exact, cap.status_text
+    assert full.status == Status.OK.code, full.status_text  # one input at a time: nothing cuts it
     res = ref.result
     V = np.array(full.vertices).reshape(-1, 3)
-    P = np.array(cap.face_planes).reshape(-1, 4)
-    assert not cap.warm_start and len(V) == len(res.vertices)  # first computed cycle: cold, deterministic
+    P = np.array(full.face_planes).reshape(-1, 4)
+    assert not full.warm_start and len(V) == len(res.vertices)  # first computed cycle: cold, deterministic
     np.testing.assert_allclose(V, T.rotate(res.vertices), atol=1e-6)
     np.testing.assert_allclose(P[:, :3], T.rotate(res.normals), atol=1e-9)
     np.testing.assert_allclose(P[:, 3], res.offsets, atol=1e-6)  # free vectors: offsets unchanged
-    np.testing.assert_allclose(np.array(full.face_planes), np.array(cap.face_planes))
     hp = cap.hand_position
     np.testing.assert_allclose([hp.x, hp.y, hp.z], T.apply(ref.state.hand), atol=1e-9)
     np.testing.assert_allclose(np.array(cap.directions).reshape(-1, 3), directions_base, atol=1e-12)
-    np.testing.assert_allclose(cap.capacities, [res.capacity(T.R.T @ d) for d in directions_base], atol=1e-6)
-    np.testing.assert_allclose(cap.named_capacities, [ref.named[k] for k in NAMED_DIRECTIONS], atol=1e-6)
-    # the GH JRF: the thorax-frame JRF of the vertex strongest along the first direction, turned
-    i = int(np.argmax(res.vertices @ (T.R.T @ directions_base[0])))
-    np.testing.assert_allclose([cap.gh_jrf.x, cap.gh_jrf.y, cap.gh_jrf.z], T.rotate(res.jrf_world[i]), atol=1e-6)
+    # exact: the LP along each base-frame direction taken into the thorax frame
+    exact = [res.capacity_exact(T.R.T @ d)[0] for d in directions_base]
+    np.testing.assert_allclose(cap.capacities, exact, rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(full.capacities, cap.capacities)
+    np.testing.assert_allclose(cap.named_capacities, [ref.named[k] for k in NAMED_DIRECTIONS], rtol=1e-7, atol=1e-6)
+    # the GH JRF of the first direction's capacity, turned
+    np.testing.assert_allclose([cap.gh_jrf.x, cap.gh_jrf.y, cap.gh_jrf.z], T.rotate(ref.jrf_world), atol=1e-4)
     np.testing.assert_allclose(np.array(full.jrf_gf).reshape(-1, 3), res.jrf_gf, atol=1e-4)  # glenoid frame
 
 
@@ -350,8 +353,8 @@ def test_left_and_right_nodes_at_once(tmp_path, reference):
             assert mirrored == pytest.approx(r.named_capacities[k], rel=0.01, abs=TOL), name
         # the left polytope is the mirror of the right one within the tolerance (both cold)
         Vl = np.array(lf.vertices).reshape(-1, 3) * [1.0, -1.0, 1.0]
-        P = np.array(r.face_planes).reshape(-1, 4)
-        assert np.max(Vl @ P[:, :3].T - P[:, 3]) <= TOL + 1e-6
+        P = np.array(rf.face_planes).reshape(-1, 4)  # the right polytope of this stamp
+        assert len(P) and np.max(Vl @ P[:, :3].T - P[:, 3]) <= TOL + 1e-6
         hr, hl = r.hand_position, lc.hand_position
         assert hr.y < 0 < hl.y and hl.x == pytest.approx(hr.x) and hl.z == pytest.approx(hr.z)
         # right-arm joint names do not drive the left node

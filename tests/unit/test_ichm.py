@@ -11,7 +11,7 @@ import pytest
 from wfs_ros.core.certify import check_result
 from wfs_ros.core.constraints import GHCone
 from wfs_ros.core.engine import CapacityEngine
-from wfs_ros.core.exact import support_lp
+from wfs_ros.core.exact import ray_lp, support_lp
 from wfs_ros.core.gh import add_gh_quantities
 from wfs_ros.core.ichm import ICHMSettings, ichm
 from wfs_ros.core.problem import WFSOptions, build_lp
@@ -146,7 +146,10 @@ def test_warm_start_along_a_motion(arm, mode, amplitude):
             assert -1e-6 <= exact - warm_s <= opts.tol + 1e-9
             assert abs(warm_s - cold.support_value(c)) <= opts.tol + 1e-9
             assert exact <= _outer_support(res, c) + 1e-6 * max(1.0, abs(exact))
-        assert np.allclose(cyc.capacities, res.capacities([[1, 0, 0], [0, 0, 1]]))
+        # the engine's capacities are the exact LPs; the polytope's lie inside them
+        U = np.array([[1.0, 0, 0], [0, 0, 1.0]])
+        np.testing.assert_allclose(cyc.capacities, [ray_lp(lp, u)[0] for u in U], rtol=1e-8, atol=1e-8)
+        assert np.all(res.capacities(U) <= cyc.capacities + 1e-6)
     if amplitude < 0.1:
         assert kept >= 0.6 * len(Q), kept
 

@@ -105,8 +105,7 @@ def test_express_rotates_vectors_transforms_points_keeps_offsets():
     frame = OutputFrame("base", T)
     D = np.array([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8]])  # output-frame directions
     eng = CapacityEngine(arm, WFSOptions(tol=0.5), warm=False)
-    eng.directions = frame.to_model(D)
-    cyc = eng.compute(np.full(7, 0.2))
+    cyc = eng.compute(np.full(7, 0.2), directions=frame.to_model(D))
     out = express(cyc, frame)
     r, o = cyc.result, out.result
     np.testing.assert_allclose(o.vertices, r.vertices @ T.R.T)
@@ -116,8 +115,12 @@ def test_express_rotates_vectors_transforms_points_keeps_offsets():
     np.testing.assert_array_equal(o.jrf_gf, r.jrf_gf)  # glenoid frame: unchanged
     np.testing.assert_allclose(out.state.hand, T.R @ cyc.state.hand + T.t)
     np.testing.assert_allclose(out.result.jrf_world @ out.state.R_0_GF, r.jrf_gf, atol=1e-9)
-    # the capacities along the output directions are the rotated polytope's
-    np.testing.assert_allclose(o.capacities(D), cyc.capacities, rtol=1e-9)
+    np.testing.assert_allclose(out.jrf_world, T.rotate(cyc.jrf_world))
+    # the rotated polytope along the output directions is the polytope along the model-frame ones,
+    # inside the exact capacities (computed along the output directions taken into the model frame)
+    np.testing.assert_allclose(o.capacities(D), r.capacities(frame.to_model(D)), rtol=1e-9)
+    assert np.all(o.capacities(D) <= cyc.capacities + 1e-6)
+    np.testing.assert_array_equal(out.capacities, cyc.capacities)
     assert out.named == cyc.named  # the subject's directions
     assert express(cyc, OutputFrame("thorax")) is cyc
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..conventions import NAMED_DIRECTIONS, Status
 from ..lp import make_backend
+from ..lp.base import LPBackend
 from .basis import BasisSet
 from .capacities import CapacityLPs, ExactCapacities
 from .problem import LPData, WFSOptions, build_lp
@@ -104,6 +105,17 @@ class CapacityEngine:
     @property
     def warm(self) -> bool:
         return self._warm
+
+    @property
+    def backend(self) -> LPBackend:
+        """The LP backend of the polytope (stage 2)."""
+        return self._backend
+
+    def set_backend(self, backend: LPBackend) -> None:
+        """Use ``backend`` for the polytope until the next :meth:`configure` of another LP or
+        :meth:`recover` (e.g. a backend that injects faults, in tests); the next cycle is cold."""
+        self._backend = backend
+        self.reset()
 
     @property
     def last(self) -> Cycle | None:

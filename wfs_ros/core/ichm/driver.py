@@ -19,7 +19,7 @@ from ..problem import LPData
 from ..result import WFSResult
 from ..standard_form import standard_form
 from .assemble import empty_result, polytope_result
-from .dispatch import LPDispatch, LPFailure
+from .dispatch import LPBatch, LPDispatch, LPFailure
 from .seed import seed_hull
 from .settings import DEFAULT_SETTINGS, PHASES, ICHMSettings
 from .store import BasisStore, PointStore
@@ -60,7 +60,7 @@ class _Run:
     ):
         self.t0 = time.perf_counter()
         self.deadline = deadline  # time.perf_counter() after which no further LP batch starts
-        self.preempt = preempt  # asked before each LP batch: True stops the run
+        self.preempt = preempt  # asked before each LP batch and between its chunks: True stops the run
         self.budget_cut = False  # the run stopped at the deadline or on preempt() with faces left open
         self.preempted = False  # ... on preempt()
         self.batches = 0  # face-LP batches solved
@@ -149,14 +149,14 @@ class _Run:
                 todo, normals, offsets, start = self.certify_by_bounds(todo, normals, offsets)
                 if not len(todo):
                     return Status.OK
-            if self.deadline is not None or self.preempt is not None:
+            if self.preempt is not None and self.preempt():
+                self.budget_cut = self.preempted = True
+                return Status.ITERATION_CAP
+            if self.deadline is not None:
                 if not self.batches:
                     self.lps_before = self.lps.lp_count
-                elif self.deadline is not None and time.perf_counter() >= self.deadline:
+                elif time.perf_counter() >= self.deadline:
                     self.budget_cut = True
-                    return Status.ITERATION_CAP
-                if self.preempt is not None and self.preempt():
-                    self.budget_cut = self.preempted = True
                     return Status.ITERATION_CAP
                 todo, normals, offsets, start = self.largest_gaps(todo, normals, offsets, start)
             t_lp = time.perf_counter()
@@ -167,6 +167,10 @@ class _Run:
             new_ids, new_from, all_final = step
             changed = self.insert(new_ids, new_from)
             self.lp_time += time.perf_counter() - t_lp
+            if self.preempted:  # given way inside the batch: the LPs solved so far are in
+                self.budget_cut = True
+                self.bound_open_faces()
+                return Status.ITERATION_CAP
             if changed:
                 continue
             if all_final or self.rebuilds >= self.settings.max_rebuilds:
@@ -174,21 +178,24 @@ class _Run:
             self.rebuilds += 1  # a known point lies beyond a face: the hull missed it
             self.hull = self.qhull()
 
+    def bound_open_faces(self) -> None:
+        """Basis bounds for the open faces that have none (those the last insertion made), so a
+        cut run states a finite tolerance."""
+        hull = self.hull
+        todo = np.flatnonzero(hull.alive[: hull.nf] & ~hull.final[: hull.nf])
+        if self.bases is not None and len(todo):
+            self.certify_by_bounds(todo, hull.N[todo], hull.d[todo])
+
     def largest_gaps(self, todo, normals, offsets, start):
         """The open faces whose LPs fit in the time left before the deadline (at this run's cost
-        per LP so far; at least ``budget_batch`` in the first batch) and, with a preempt callback,
-        in ``preempt_batch``; those whose bound exceeds their offset most first (faces without a
-        bound first of all)."""
+        per LP so far; at least ``budget_batch`` in the first batch), those whose bound exceeds
+        their offset most first (faces without a bound first of all)."""
         per_lp = LP_SECONDS
         if self.batches and self.lps.lp_count > self.lps_before:
             per_lp = self.lp_time / (self.lps.lp_count - self.lps_before)
-        per_lp = max(per_lp, 1e-7)
-        k = len(todo)
-        if self.deadline is not None:
-            k = int((self.deadline - time.perf_counter()) / per_lp) + 1
-            k = max(k, 1 if self.batches else self.settings.budget_batch)
-        if self.preempt is not None:
-            k = min(k, int(self.settings.preempt_batch / per_lp) + 1)
+        assert self.deadline is not None
+        k = int((self.deadline - time.perf_counter()) / max(per_lp, 1e-7)) + 1
+        k = max(k, 1 if self.batches else self.settings.budget_batch)
         if len(todo) <= k:
             return todo, normals, offsets, start
         gap = np.nan_to_num(self.hull.sup[todo] - offsets, nan=np.inf)
@@ -256,7 +263,7 @@ class _Run:
             if st is not None and np.any(st < 0):
                 st = None if (self.bases is None or not self.bases.n) else np.where(st < 0, 0, st)
             try:
-                batch = self.lps.solve(normals[rows], st)
+                batch, rows = self.solve_chunked(normals, rows, st)
             except LPFailure as exc:
                 if exc.infeasible:
                     raise _Stop(Status.INFEASIBLE, "LP became infeasible", self.warm) from exc
@@ -264,7 +271,7 @@ class _Run:
             vid, new = self.points.add(
                 batch.forces, batch.tensions, batch.basis_ids if self.bases is not None else None
             )
-            support[ask] = batch.support
+            support[ask[: len(rows)]] = batch.support  # a preempted batch solved a prefix
             new_ids = vid[new]
             new_from = todo[rows[new]]
             for i, v in zip(rows.tolist(), batch.support.tolist()):
@@ -275,6 +282,29 @@ class _Run:
         self.hull.final[todo[fin]] = True
         self.hull.sup[todo] = np.fmin(self.hull.sup[todo], s)  # both are rigorous upper bounds
         return new_ids, new_from, bool(fin.all())
+
+    def solve_chunked(self, normals: np.ndarray, rows: np.ndarray, start: np.ndarray | None):
+        """The LPs of ``rows`` (and their start bases), with a preempt callback in chunks of about
+        ``preempt_batch`` seconds each (at this run's cost per LP), asking it between chunks: on
+        true the rest is not solved (``preempted``).  The LPs and their order are those of one
+        call, so a run that is not preempted gives the same result.  Returns ``(batch, rows solved)``."""
+        if self.preempt is None or len(rows) < 2:
+            return self.lps.solve(normals[rows], start), rows
+        per_lp = self.lp_time / max(self.lps.lp_count, 1) if self.lps.lp_count else LP_SECONDS
+        size = max(1, int(self.settings.preempt_batch / max(per_lp, 1e-7)))
+        parts = []
+        done = 0
+        while done < len(rows):
+            part = rows[done : done + size]
+            parts.append(self.lps.solve(normals[part], None if start is None else start[done : done + size]))
+            done += len(part)
+            if done < len(rows) and self.preempt():
+                self.preempted = True
+                break
+        if len(parts) == 1:
+            return parts[0], rows[:done]
+        joined = LPBatch(*(np.concatenate([getattr(b, f) for b in parts]) for f in LPBatch._fields))
+        return joined, rows[:done]
 
     def insert(self, new_ids: np.ndarray, new_from: np.ndarray) -> bool:
         """Inserts the new points (walking from the face that found each); True if the hull changed."""

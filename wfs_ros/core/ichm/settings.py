@@ -27,8 +27,8 @@ class ICHMSettings:
     # left, largest bound gap first; its first batch has at least budget_batch LPs, so warm
     # cycles keep refining
     budget_batch: int = 24
-    # s: with a preempt callback (ichm(..., preempt)), no batch is planned longer than this, so
-    # the run gives way within about this long after preempt() turns true
+    # s: with a preempt callback (ichm(..., preempt)), a batch of LPs is solved in chunks of about
+    # this long, the callback asked between them, so the run gives way within about this long
     preempt_batch: float = 0.4e-3
 
     def __post_init__(self):
