@@ -409,11 +409,11 @@ def test_ray_two_workers_equal_serial_loop(local_ray, tmp_path):
         q = [d[f"q_{c}"][i] for c in COORDINATES]
         assert np.allclose(q, spec.source.q[i], atol=0, rtol=0)
         caps = np.array([d[c][i] for c in NAMED_COLUMNS])
-        assert np.allclose(caps, r.capacities(U), rtol=1e-9, atol=1e-6), i
         assert d["lp_count"][i] == r.lp_count and abs(d["tol_reached"][i] - r.tol_reached) < 1e-9
-        # every capacity is inside the exact set: at most the exact LP capacity along that ray
+        # the named capacities are the exact LPs (the engine's stage 1), the polytope inside them
         exact = np.array([r.capacity_exact(u)[0] for u in U])
-        assert np.all(caps <= exact + 1e-6 * np.maximum(1.0, exact)), (caps, exact)
+        np.testing.assert_allclose(caps, exact, rtol=1e-7, atol=1e-6)
+        assert np.all(r.capacities(U) <= caps + 1e-6 * np.maximum(1.0, caps)), i
 
 
 @pytest.mark.slow

@@ -211,13 +211,17 @@ def test_bag_holds_inputs_and_one_answer_per_input(recorded):
         c = {k: v[i] for k, v in cap.columns.items()}
         assert c["named_capacities"].shape == (len(NAMED_DIRECTIONS),) and np.all(c["named_capacities"] > 0)
         assert c["hand_position"].shape == (3,) and c["gh_jrf"].shape == (3,)
-        assert c["directions"].shape == (3, 3) and c["face_planes"].shape[1] == 4
+        assert c["directions"].shape == (3, 3) and c["face_planes"].shape[1] == 4 and c["capacities_exact"]
         w = {k: v[by_stamp[c["stamp_ns"]]] for k, v in full.columns.items()}
-        # the two answers to one stamp describe one polytope
-        np.testing.assert_array_equal(w["face_planes"], c["face_planes"])
+        # the two answers to one stamp carry the same exact capacities; the compact one the face
+        # planes of the newest polytope finished before it, the full answer of polytope_stamp_ns
         np.testing.assert_array_equal(w["named_capacities"], c["named_capacities"])
+        if len(c["face_planes"]):
+            p = {k: v[by_stamp[c["polytope_stamp_ns"]]] for k, v in full.columns.items()}
+            np.testing.assert_array_equal(p["face_planes"], c["face_planes"])
+            assert p["stamp_ns"] != c["stamp_ns"] and c["polytope_status"] == p["status"]
         assert w["vertices"].shape[1] == 3 and len(w["vertices"]) >= 4 and w["jrf_gf"].shape == w["vertices"].shape
-        assert w["triangles"].shape == (len(c["face_planes"]), 3) and w["triangles"].max() < len(w["vertices"])
+        assert w["triangles"].shape == (len(w["face_planes"]), 3) and w["triangles"].max() < len(w["vertices"])
     assert cap.columns["named_directions"][computed[0]] == list(NAMED_DIRECTIONS)
 
 
@@ -239,7 +243,9 @@ def test_bag_reads_with_mcap(recorded):
     assert set(got[CAP]) == set(got[WFS]) == stamps
     s, m = next((s, m) for s, m in got[WFS].items() if m.status in (0, 1))  # OK or budget-cut
     assert list(m.named_directions) == list(NAMED_DIRECTIONS) and len(m.vertices) >= 12
-    assert list(got[CAP][s].face_planes) == list(m.face_planes)
+    later = [c for c in got[CAP].values() if c.polytope_stamp.sec * 10**9 + c.polytope_stamp.nanosec == s]
+    assert all(list(c.face_planes) == list(m.face_planes) for c in later)  # those that carry that polytope
+    assert list(got[CAP][s].named_capacities) == list(m.named_capacities)
     # the rosbag2 metadata record in the MCAP file carries the same custom_data
     info = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])
     assert info["custom_data"] == read_custom_data(bag)
