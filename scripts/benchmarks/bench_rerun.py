@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""What rerun logging costs the node's worker thread.  Prints a table, writes JSON.
+"""What rerun logging costs the node's cycle thread.  Prints a table, writes JSON.
 
 Runs the node's cycle the way its worker does (warm-started engine on the bundled recording's
 postures, then ``RerunWorker.submit`` of the finished cycle) in alternating blocks with the
@@ -117,7 +117,7 @@ def main() -> int:
         "rrd_kb_per_cycle": rrd_bytes / 1e3 / max(logged, 1),
     }
     print()
-    print(f"worker thread, {report['cycles_per_mode']} cycles per mode, paced at {args.period_ms:g} ms:")
+    print(f"cycle thread, {report['cycles_per_mode']} cycles per mode, paced at {args.period_ms:g} ms:")
     print(
         f"  compute p50/p99   rerun off {report['compute_off_p50_ms']:.2f} / {report['compute_off_p99_ms']:.2f} ms,"
         f"  on {report['compute_on_p50_ms']:.2f} / {report['compute_on_p99_ms']:.2f} ms"

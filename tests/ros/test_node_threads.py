@@ -109,7 +109,12 @@ def test_model_calls_stay_on_the_worker_thread(tmp_path, monkeypatch):
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     stop = threading.Event()
-    loop = threading.Thread(target=spin, args=(executor, node), kwargs={"stop": stop}, name="wfs_spin")
+    loop = threading.Thread(
+        target=spin,
+        args=(executor, node.worker, node.take_inputs, node.take_wrenches),
+        kwargs={"stop": stop},
+        name="wfs_spin",
+    )
     loop.start()  # the node's loop, as main() runs it
     try:
         q0 = np.radians(PAPER_POSTURES_DEG["posture1"])

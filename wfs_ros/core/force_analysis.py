@@ -110,7 +110,7 @@ def utilization(nF: np.ndarray, offsets: np.ndarray) -> float:
 
 class ForceAnalyzer:
     """Analyses hand forces against a cycle's result; keeps the QP warm start.  Not thread-safe:
-    one per worker thread."""
+    one per thread that computes cycles."""
 
     def __init__(self, force_tol: float = 1e-3, row_tol: float = 1e-6):
         self.force_tol = float(force_tol)  # N (plus 1e-6 of |F|): F(t) must match F this closely

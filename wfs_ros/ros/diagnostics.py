@@ -91,7 +91,7 @@ class Diagnostics:
                 ("rerun_logged", str(self.rerun.logged)),
                 ("rerun_skipped", str(self.rerun.skipped)),
                 ("rerun_errors", str(self.rerun.errors)),
-                ("rerun_submit_p50_us", _us(t["submit_p50_s"])),  # on the worker thread
+                ("rerun_submit_p50_us", _us(t["submit_p50_s"])),  # on the cycle thread
                 ("rerun_submit_p99_us", _us(t["submit_p99_s"])),
                 ("rerun_log_p50_ms", _ms(t["log_p50_s"])),  # on the rerun thread
                 ("rerun_log_p99_ms", _ms(t["log_p99_s"])),
