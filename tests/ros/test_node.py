@@ -290,7 +290,7 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
         np.testing.assert_allclose(a.capacities, ref.capacities, rtol=1e-7, atol=1e-6)
         final = a.status in (W.STATUS_OK, W.STATUS_INPUT_CLAMPED) and a.tolerance_reached <= TOL
         assert final or a.status == W.STATUS_ITERATION_CAP  # a polytope cut by a newer input says so
-        assert math.isfinite(a.tolerance_reached)
+        assert final or a.tolerance_reached > TOL  # inf when cut before its first bound
         for c in list(NAMED_DIRECTIONS.values()) + [np.array([1.0, 1.0, 1.0]) / math.sqrt(3)]:
             h_msg, h_ref = float(np.max(V @ c)), res.support_value(c)
             h_exact, _ = support_lp(lp, c)

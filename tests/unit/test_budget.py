@@ -90,10 +90,24 @@ class Preempt:
         return self.calls > self.after
 
 
-@pytest.mark.parametrize("after", [0, 2])
+def test_preempt_before_the_refinement_gives_the_hull_without_a_bound(arm):
+    """An input due already when the hull is built: the run gives way before any bound, so its
+    tolerance is unknown (inf), never claimed; the points are still feasible forces."""
+    lp = build_lp(arm.state(np.full(7, 0.2)), WFSOptions())
+    stop = Preempt(0)
+    cut = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0), preempt=stop)
+    assert stop.calls == 1 and cut.preempted and cut.budget_cut and cut.status == "iteration_cap"
+    assert cut.tol_reached == float("inf") and len(cut.vertices) >= 4
+    scale = float(np.max(lp.ub))
+    for t, F in zip(cut.tensions, cut.vertices):
+        assert max(lp.violation(t).values()) <= 1e-6 * scale
+        np.testing.assert_allclose(lp.force(t), F, atol=1e-6 * scale)
+
+
+@pytest.mark.parametrize("after", [1, 3])
 def test_preempt_cuts_between_batches_with_an_honest_polytope(arm, after):
-    """A newer input stops the run at the next batch boundary: zero or a few batches, each
-    within the preempt batch size, and the polytope says how tight it is."""
+    """A newer input stops the run at a batch or chunk boundary: a few chunks of LPs, and the
+    polytope says how tight it is."""
     lp = build_lp(arm.state(np.full(7, 0.2)), WFSOptions())
     full = ichm(lp, make_backend("highs"), ICHMSettings(tol=1.0))
     stop = Preempt(after)
@@ -122,7 +136,7 @@ def test_preempted_cycles_go_on_refining_and_capacities_stay_exact(arm):
     for i in range(40):
         cyc = eng.capacities(q)
         np.testing.assert_allclose(list(cyc.named.values()), cold, rtol=1e-8, atol=1e-8)
-        res = eng.refine(cyc, preempt=Preempt(1))
+        res = eng.refine(cyc, preempt=Preempt(2))  # asked before the run and before its first batch: one batch
         assert res.ok and res.warm == (i > 0)
         if res.status == "ok":
             break

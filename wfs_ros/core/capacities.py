@@ -29,6 +29,8 @@ from .kernels.simplex import SimplexStatus
 from .problem import LPData
 from .standard_form import standard_form
 
+_OPTIMAL = int(SimplexStatus.OPTIMAL)
+
 
 def line_lp(lp: LPData, u: np.ndarray) -> LPData:
     """``lp`` with the forces restricted to the line through zero along the unit vector ``u``."""
@@ -120,11 +122,12 @@ class CapacityLPs:
                 sf, np.ascontiguousarray(U[idx]), basic, upper, self.max_pivots, 1e-7 * sf.scale, 1e-9 * sf.scale
             )
             out.pivots += int(piv.sum())
-            for j, i in enumerate(warm):
-                bd = max(float(bound[j]), float(val[j]))
-                if st[j] == SimplexStatus.OPTIMAL and bd - val[j] <= self.tol:
-                    self._slots[keys[i]] = _Slot(basic[j].copy(), upper[j].copy())
-                    out.values[i], out.bounds[i], out.tensions[i], out.exact[i] = val[j], bd, T[j], True
+            bd = np.maximum(bound, val)
+            good = (st == _OPTIMAL) & (bd - val <= self.tol)
+            for j in np.flatnonzero(good).tolist():
+                self._slots[keys[warm[j]]] = _Slot(basic[j], upper[j])
+            at = idx[good]
+            out.values[at], out.bounds[at], out.tensions[at], out.exact[at] = val[good], bd[good], T[good], True
         for k in np.flatnonzero(~out.exact).tolist():
             self._backend(line_lp(lp, U[k]), U[k], keys[k], k, out)
         out.time_s = time.perf_counter() - t0

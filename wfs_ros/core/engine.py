@@ -130,24 +130,27 @@ class CapacityEngine:
             if options.lp != self._options.lp:
                 self._backend = make_backend(options.lp)
             self._lines.configure(options.lp, options.tol)
+            self._lines.reset()
             self._options = options
             self.reset()
         if warm is not None and bool(warm) != self._warm:
             self._warm = bool(warm)
+            self._lines.reset()
             self.reset()
         if directions is not None:
             self._directions = _unit_rows(directions)
 
     def reset(self) -> None:
-        """Forget the warm-start state (the next cycle is cold) and the last cycle."""
+        """Forget the polytope's warm-start state (its next cycle is cold) and the last cycle.  The
+        capacities' bases stay: any basis is a valid start for their LPs (phase 1 restores
+        feasibility), so a posture jump costs them pivots, not backend LPs."""
         self._seeds = None
         self._V2 = None
         self._q_prev = None
         self._last = None
-        self._lines.reset()
 
     def recover(self) -> None:
-        """After a failed cycle: cold, with new LP backends (no solver state survives)."""
+        """After a failed cycle: cold in both stages, with new LP backends (no solver state survives)."""
         self.reset()
         self._backend = make_backend(self._options.lp)
         self._lines = CapacityLPs(self._options.lp, tol=self._options.tol)

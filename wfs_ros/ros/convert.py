@@ -158,10 +158,11 @@ def status_only_capacity(
 
 class PolytopeFaces(NamedTuple):
     """The newest finished polytope, as a capacity answer carries it: its input stamp, face planes
-    (``(f, 4)``, output frame of that stamp), status code and reached tolerance (N)."""
+    (the ``face_planes`` field value, built once for every answer that carries it; output frame of
+    that stamp), status code and reached tolerance (N)."""
 
     stamp_ns: int
-    planes: np.ndarray
+    planes: array.array
     status: int
     tol_reached: float
 
@@ -171,7 +172,7 @@ class PolytopeFaces(NamedTuple):
         res = cycle.result
         if res is None or not res.ok:
             return None
-        return PolytopeFaces(int(stamp_ns), planes(res), status_code(res.status), float(res.tol_reached))
+        return PolytopeFaces(int(stamp_ns), f64(planes(res)), status_code(res.status), float(res.tol_reached))
 
 
 def capacity_message(
@@ -209,7 +210,7 @@ def capacity_message(
         m.polytope_stamp = time_msg(polytope.stamp_ns)
         m.polytope_status = int(polytope.status)
         m.tolerance_reached = float(polytope.tol_reached)
-        m.face_planes = f64(polytope.planes)
+        m.face_planes = polytope.planes  # shared, never modified
     return m
 
 

@@ -77,7 +77,6 @@ def spin(
         else:
             take_inputs()  # everything that arrived during the last cycle, at once
             worker.answer_superseded()
-            run_ready(executor, 0.0, limit=16)  # the service, timer, parameters
-            take_inputs()
             take_wrenches()
             worker.run_pending()
+            run_ready(executor, 0.0, limit=16)  # then the service, timer, parameters: they never delay an input

@@ -389,7 +389,11 @@ def ichm(
                 status = Status.GH_INFEASIBLE if lp.G.size else Status.INFEASIBLE
                 raise _Stop(status, "no muscle tensions satisfy " + what) from exc
             raise _Stop(Status.SOLVER_FAILURE, exc.detail) from exc
-        status = run.refine()
+        if preempt is not None and preempt():  # a newer input is due already: the hull as it is
+            run.budget_cut = run.preempted = True
+            status = Status.ITERATION_CAP
+        else:
+            status = run.refine()
         run.lap("lps")
     except _Stop as stop:
         return run.stopped(stop)
