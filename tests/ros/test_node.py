@@ -295,9 +295,14 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
             h_msg, h_ref = float(np.max(V @ c)), res.support_value(c)
             h_exact, _ = support_lp(lp, c)
             assert h_msg <= h_exact + 1e-6  # message vertices are feasible forces
-            assert h_exact - h_msg <= (TOL if final else a.tolerance_reached) + TOL  # as tight as it says
             if final:
+                assert h_exact - h_msg <= 2 * TOL
                 assert abs(h_msg - h_ref) <= TOL + 1e-6
+        # as tight as it says: along its face normals the exact set is within tolerance_reached
+        P = np.array(a.face_planes).reshape(-1, 4)
+        for row in P[:: max(1, len(P) // 12)]:
+            h_exact, _ = support_lp(lp, row[:3])
+            assert h_exact - row[3] <= a.tolerance_reached + 1e-6 * max(1.0, abs(h_exact))
         if final and not a.warm_start:  # a cold cycle run to the end is deterministic: same polytope
             assert len(V) == len(res.vertices)
             np.testing.assert_allclose(V, res.vertices, atol=1e-6)

@@ -15,7 +15,8 @@ return a record:
    face planes of the newest polytope finished so far (:class:`~.convert.PolytopeFaces`);
 3. **polytope** (stage 2): the warm ICHM at the same posture until it is final or a newer input
    waits (``preempt``: the loop's ``poll`` takes the waiting inputs between LP batches), then
-   ``~/wfs``, the marker, ``gh_jrf`` and the rerun sink for the same stamp, final or cut.
+   ``~/wfs``, the marker, ``gh_jrf`` and the rerun sink for the same stamp, final or cut; a cut
+   one's outputs wait until the newer input's capacity answer is out.
 
 One Python thread does the ROS work and the computation in turn, so the two never compete for the
 GIL; the compiled LP kernels use numba's threads.  A failed cycle makes the engine recover (cold,
@@ -186,6 +187,7 @@ class CycleWorker:
         # service answers at
         self.latest: tuple[int, Any, OutputFrame] | None = None
         self._faces: PolytopeFaces | None = None  # the newest finished polytope, for the capacity answers
+        self._pending: tuple | None = None  # (job, cycle, config, result) of a preempted polytope
         self._min_period = 1.0 / max_rate if max_rate > 0 else 0.0
         self._last_cycle = -math.inf
         self._template_cfg: RuntimeConfig | None = None
@@ -223,9 +225,11 @@ class CycleWorker:
         try:
             due = self.due_in()
             if due is None or due > 0:
+                self.finish_pending()
                 return False
             superseded, latest = self.slot.take(timeout=0)
             if latest is None:
+                self.finish_pending()
                 return False
             self._last_cycle = time.monotonic()
             self.cycle(superseded, latest)
@@ -248,6 +252,8 @@ class CycleWorker:
             return 0
 
     def _answer_superseded(self, items: list, newer, cfg: RuntimeConfig) -> None:
+        if items:  # ~/wfs stays in stamp order: a pending polytope goes out before newer stamps' answers
+            self.finish_pending()
         for item in items:
             try:
                 self._not_computed(self.inputs.supersede(stamp_of(item), item.recv_clock_ns, newer), cfg, item)
@@ -255,7 +261,8 @@ class CycleWorker:
                 self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
 
     def close(self) -> None:
-        """After the last cycle: writes the stage trace (``stage_trace``)."""
+        """After the last cycle: a pending polytope's outputs, then the stage trace (``stage_trace``)."""
+        self.finish_pending()
         self.slot.close()
         if self.trace is not None:
             self.trace.save()
@@ -267,10 +274,9 @@ class CycleWorker:
         self.apply_config(cfg)
         self._answer_superseded(superseded, stamp_of(latest), cfg)
         job = self._decide(latest, cfg)
-        if job is None:
-            return
-        cyc = self._capacities(job, cfg)
-        if cyc is not None:
+        cyc = self._capacities(job, cfg) if job is not None else None
+        self.finish_pending()  # the previous input's preempted polytope, after this input's answer
+        if job is not None and cyc is not None:
             self._polytope(job, cyc, cfg)
 
     def apply_config(self, cfg: RuntimeConfig) -> None:
@@ -501,22 +507,40 @@ class CycleWorker:
 
     # -- step 3: the polytope
     def _polytope(self, job: Job, cyc, cfg: RuntimeConfig) -> None:
-        """Stage 2 and its outputs (``~/wfs``, marker, ``gh_jrf``, rerun) for the same stamp."""
-        stamp, frame = job.stamp, job.frame
+        """Stage 2; its outputs follow at once, or, when a newer input preempted it, right after
+        that input's capacity answer (:meth:`finish_pending`): the newer input waits for no
+        polytope output."""
         t0 = time.perf_counter()
+        try:
+            res = self.engine.refine(cyc, preempt=self._preempt)
+        except Exception as exc:  # noqa: BLE001 - solver fault: status on ~/wfs, then a cold restart
+            self._recover()
+            text = f"polytope failed: {type(exc).__name__}: {exc}"
+            self._status(
+                job.stamp, Status.INTERNAL_ERROR, text, cfg, job.item, q=cyc.q, clear_marker=True, wfs_only=True
+            )
+            self.log.error(text, throttle_duration_sec=5.0)
+            self._faces = None
+            if job.trace is not None and self.trace is not None:
+                self.trace.add(job.trace)
+            return
+        self.stats.on_stage("polytope", time.perf_counter() - t0)
+        if res.preempted:
+            self._pending = (job, cyc, cfg, res)
+        else:
+            self._outputs(job, cyc, cfg, res)
+
+    def finish_pending(self) -> None:
+        """The outputs of a preempted polytope, if one waits; never raises."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._outputs(*pending)
+
+    def _outputs(self, job: Job, cyc, cfg: RuntimeConfig, res) -> None:
+        """A polytope's outputs (``~/wfs``, marker, ``gh_jrf``, rerun) for its stamp."""
+        stamp, frame = job.stamp, job.frame
         row = job.trace
         try:
-            try:
-                res = self.engine.refine(cyc, preempt=self._preempt)
-            except Exception as exc:  # noqa: BLE001 - solver fault: status on ~/wfs, then a cold restart
-                self._recover()
-                text = f"polytope failed: {type(exc).__name__}: {exc}"
-                self._status(
-                    stamp, Status.INTERNAL_ERROR, text, cfg, job.item, q=cyc.q, clear_marker=True, wfs_only=True
-                )
-                self.log.error(text, throttle_duration_sec=5.0)
-                self._faces = None
-                return
             problem = check_result(res) if res.ok else ""
             if problem:  # the core claimed a polytope that is not one: never published as such
                 self._recover()
@@ -531,7 +555,6 @@ class CycleWorker:
                 self._recover()
                 self.log.warning(f"cycle {stamp}: polytope {res.status} {res.detail}", throttle_duration_sec=5.0)
             self.stats.count(_POLYTOPE_COUNT[_cut_kind(res)])
-            self.stats.on_stage("polytope", time.perf_counter() - t0)
             out = express(cyc, frame)
             self._faces = PolytopeFaces.of(out, stamp)
             if self.out.wfs.get_subscription_count():
