@@ -8,6 +8,7 @@ wait, ~0.3 ms of Python each: too slow for 1 kHz input).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -15,6 +16,9 @@ from rclpy.executors import ConditionReachedException, ShutdownException, Timeou
 
 if TYPE_CHECKING:
     from .cycle import CycleWorker
+
+#: s: the longest the service, timer and parameter callbacks wait while inputs are due back to back
+READY_PERIOD_S = 0.05
 
 
 def take(sub, callback, logger, limit: int | None = None) -> int:
@@ -67,6 +71,7 @@ def spin(
     the inputs that arrive during a cycle wait in the subscriptions' queues (``qos_depth``) and
     are taken right after it, or by the cycle's own polls between LP batches.  Returns when the
     context shuts down (or ``stop``, a threading.Event, is set)."""
+    last_ready = time.monotonic()
     while executor.context.ok() and not (stop is not None and stop.is_set()):
         due = worker.due_in()
         if due is None or due > 0:  # nothing waiting (or max_rate: newer inputs supersede it)
@@ -79,4 +84,9 @@ def spin(
             worker.answer_superseded()
             take_wrenches()
             worker.run_pending()
-            run_ready(executor, 0.0, limit=16)  # then the service, timer, parameters: they never delay an input
+            # then the service, timer, parameters: before the next input only when none is due yet,
+            # or every READY_PERIOD_S under a stream of due inputs
+            due = worker.due_in()
+            if due is None or due > 0 or time.monotonic() - last_ready >= READY_PERIOD_S:
+                run_ready(executor, 0.0, limit=16)
+                last_ready = time.monotonic()
