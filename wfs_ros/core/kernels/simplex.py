@@ -236,6 +236,65 @@ def _place(sf, basic, upper, scratch):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _entering_column(rows, inverse, enter, column):  # pragma: no cover - compiled
+    """``column = B^-1 a_enter`` (a tension's column of ``[A, -I]`` or a row activity's); returns
+    the pivot tolerance of the ratio test (``1e-9`` of its largest entry)."""
+    r, m = rows.shape
+    wmax = 0.0
+    for i in range(r):
+        if enter < m:
+            acc = 0.0
+            for k in range(r):
+                acc += inverse[i, k] * rows[k, enter]
+        else:
+            acc = -inverse[i, enter - m]
+        column[i] = acc
+        if abs(acc) > wmax:
+            wmax = abs(acc)
+    return 1e-9 * wmax
+
+
+@njit(cache=True, nogil=True)
+def _pivot(sf, basic, upper, enter, leave, leave_up, sigma, theta, since_factor, scratch):  # pragma: no cover
+    """Moves the entering variable by ``sigma * theta``: a bound flip (``leave < 0``) or a basis
+    change (basis row ``leave`` leaves at its upper bound if ``leave_up``), the inverse updated
+    (refactorised every REFACTOR_EVERY changes).  Returns the changes since the last
+    factorisation, -1 if the basis became singular."""
+    rows, z_lo, z_hi = sf.rows, sf.z_lo, sf.z_hi
+    z, position, inverse, column = scratch.z, scratch.position, scratch.inverse, scratch.column
+    r = rows.shape[0]
+    for i in range(r):
+        z[basic[i]] -= sigma * theta * column[i]
+    if leave < 0:  # bound flip of the entering variable
+        upper[enter] = not upper[enter]
+        z[enter] = z_hi[enter] if upper[enter] else z_lo[enter]
+        return since_factor
+    z[enter] += sigma * theta
+    b = basic[leave]
+    z[b] = z_hi[b] if leave_up else z_lo[b]
+    upper[b] = leave_up
+    position[b] = -1
+    basic[leave] = enter
+    position[enter] = leave
+    upper[enter] = False
+    since_factor += 1
+    if since_factor >= REFACTOR_EVERY:
+        if not _factor(rows, basic, inverse, scratch.factor):
+            return -1
+        _basic_values(rows, basic, position, z, inverse, scratch.rhs)
+        return 0
+    piv = column[leave]
+    for k in range(r):
+        inverse[leave, k] /= piv
+    for i in range(r):
+        if i != leave and column[i] != 0.0:
+            f = column[i]
+            for k in range(r):
+                inverse[i, k] -= f * inverse[leave, k]
+    return since_factor
+
+
+@njit(cache=True, nogil=True)
 def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no cover - compiled
     """Primal phase 1 from a basis whose point violates bounds: pivots that reduce the sum of
     the basic variables' bound violations (each infeasible variable leaves at the bound it
@@ -297,18 +356,7 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
         if enter < 0:
             return _BAD_START, it
         sigma = -1.0 if upper[enter] else 1.0
-        wmax = 0.0
-        for i in range(r):
-            if enter < m:
-                acc = 0.0
-                for k in range(r):
-                    acc += inverse[i, k] * rows[k, enter]
-            else:
-                acc = -inverse[i, enter - m]
-            column[i] = acc
-            if abs(acc) > wmax:
-                wmax = abs(acc)
-        ptol = 1e-9 * wmax
+        ptol = _entering_column(rows, inverse, enter, column)
         theta = np.inf
         if np.isfinite(z_lo[enter]) and np.isfinite(z_hi[enter]):
             theta = z_hi[enter] - z_lo[enter]
@@ -341,36 +389,9 @@ def phase_one(sf, basic, upper, max_pivots, feas_tol, scratch):  # pragma: no co
         if not np.isfinite(theta):
             return _BAD_START, it
         degenerate = degenerate + 1 if theta <= 1e-12 else 0
-        for i in range(r):
-            z[basic[i]] -= sigma * theta * column[i]
-        if leave < 0:
-            upper[enter] = not upper[enter]
-            z[enter] = z_hi[enter] if upper[enter] else z_lo[enter]
-            it += 1
-            continue
-        z[enter] += sigma * theta
-        b = basic[leave]
-        z[b] = z_hi[b] if leave_up else z_lo[b]
-        upper[b] = leave_up
-        position[b] = -1
-        basic[leave] = enter
-        position[enter] = leave
-        upper[enter] = False
-        since_factor += 1
-        if since_factor >= REFACTOR_EVERY:
-            if not _factor(rows, basic, inverse, scratch.factor):
-                return _SINGULAR, it + 1
-            _basic_values(rows, basic, position, z, inverse, scratch.rhs)
-            since_factor = 0
-        else:
-            piv = column[leave]
-            for k in range(r):
-                inverse[leave, k] /= piv
-            for i in range(r):
-                if i != leave and column[i] != 0.0:
-                    f = column[i]
-                    for k in range(r):
-                        inverse[i, k] -= f * inverse[leave, k]
+        since_factor = _pivot(sf, basic, upper, enter, leave, leave_up, sigma, theta, since_factor, scratch)
+        if since_factor < 0:
+            return _SINGULAR, it + 1
         it += 1
     return _ITERATION_LIMIT, it
 
@@ -429,19 +450,7 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
             status = _OPTIMAL
             break
         sigma = -1.0 if upper[enter] else 1.0
-        # column = B^-1 a_enter
-        wmax = 0.0
-        for i in range(r):
-            if enter < m:
-                acc = 0.0
-                for k in range(r):
-                    acc += inverse[i, k] * rows[k, enter]
-            else:
-                acc = -inverse[i, enter - m]
-            column[i] = acc
-            if abs(acc) > wmax:
-                wmax = abs(acc)
-        ptol = 1e-9 * wmax
+        ptol = _entering_column(rows, inverse, enter, column)
         # ratio test: z_B(theta) = z_B - sigma * theta * column
         theta = np.inf
         if np.isfinite(z_lo[enter]) and np.isfinite(z_hi[enter]):
@@ -468,36 +477,9 @@ def solve_one(sf, cost, basic, upper, max_pivots, feas_tol, have_inverse, scratc
             status = _UNBOUNDED
             break
         degenerate = degenerate + 1 if theta <= 1e-12 else 0
-        for i in range(r):
-            z[basic[i]] -= sigma * theta * column[i]
-        if leave < 0:  # bound flip of the entering variable
-            upper[enter] = not upper[enter]
-            z[enter] = z_hi[enter] if upper[enter] else z_lo[enter]
-            it += 1
-            continue
-        z[enter] += sigma * theta
-        b = basic[leave]
-        z[b] = z_hi[b] if leave_up else z_lo[b]
-        upper[b] = leave_up
-        position[b] = -1
-        basic[leave] = enter
-        position[enter] = leave
-        upper[enter] = False
-        since_factor += 1
-        if since_factor >= REFACTOR_EVERY:
-            if not _factor(rows, basic, inverse, scratch.factor):
-                return _SINGULAR, np.inf, it + 1
-            _basic_values(rows, basic, position, z, inverse, scratch.rhs)
-            since_factor = 0
-        else:
-            piv = column[leave]
-            for k in range(r):
-                inverse[leave, k] /= piv
-            for i in range(r):
-                if i != leave and column[i] != 0.0:
-                    f = column[i]
-                    for k in range(r):
-                        inverse[i, k] -= f * inverse[leave, k]
+        since_factor = _pivot(sf, basic, upper, enter, leave, leave_up, sigma, theta, since_factor, scratch)
+        if since_factor < 0:
+            return _SINGULAR, np.inf, it + 1
         it += 1
     if status == _OPTIMAL and since_factor:
         _basic_values(rows, basic, position, z, inverse, scratch.rhs)  # primal values afresh
