@@ -303,21 +303,22 @@ def test_pipeline_passes_the_warning_on():
 
 def test_latest_slot_supersedes_in_order():
     s = LatestSlot()
-    assert s.take(timeout=0.0) == ([], None)
+    assert s.take() == ([], None)
     for i in range(5):
         s.put(i)
-    assert s.take(timeout=0.0) == ([0, 1, 2, 3], 4)
+    assert s.take_older() == ([0, 1, 2, 3], 4) and len(s) == 1
+    s.put(5)
+    assert s.take() == ([4], 5)
     assert len(s) == 0
 
 
-def test_latest_slot_wakes_worker():
+def test_latest_slot_takes_puts_from_another_thread():
     s = LatestSlot()
-    got = []
-    t = threading.Thread(target=lambda: got.append(s.take(timeout=10.0)))
+    t = threading.Thread(target=lambda: [s.put(i) for i in range(1000)])
     t.start()
-    s.put("x")
     t.join(10.0)
-    assert got == [([], "x")]
+    older, newest = s.take()
+    assert older == list(range(999)) and newest == 999
 
 
 def test_stats_snapshot():

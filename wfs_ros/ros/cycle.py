@@ -227,7 +227,7 @@ class CycleWorker:
             if due is None or due > 0:
                 self.finish_pending()
                 return False
-            superseded, latest = self.slot.take(timeout=0)
+            superseded, latest = self.slot.take()
             if latest is None:
                 self.finish_pending()
                 return False
@@ -263,7 +263,6 @@ class CycleWorker:
     def close(self) -> None:
         """After the last cycle: a pending polytope's outputs, then the stage trace (``stage_trace``)."""
         self.finish_pending()
-        self.slot.close()
         if self.trace is not None:
             self.trace.save()
 

@@ -105,24 +105,21 @@ class InputPipeline:
 
 
 class LatestSlot:
-    """Newest-only hand-off.  :meth:`put` never blocks; :meth:`take` returns
-    ``(superseded, latest)``: every item put since the last take, in arrival order, where all
-    but the newest were superseded before they could be processed."""
+    """Newest-only hand-off (thread-safe; nothing waits on it: the loop takes what is there).
+    :meth:`put` never blocks; :meth:`take` returns ``(superseded, latest)``: every item put since
+    the last take, in arrival order, where all but the newest were superseded before they could
+    be processed."""
 
     def __init__(self) -> None:
-        self._cv = threading.Condition()
+        self._lock = threading.Lock()
         self._items: list = []
-        self._closed = False
 
     def put(self, item) -> None:
-        with self._cv:
+        with self._lock:
             self._items.append(item)
-            self._cv.notify()
 
-    def take(self, timeout: float | None = None):
-        with self._cv:
-            if not self._items and not self._closed:
-                self._cv.wait(timeout)
+    def take(self):
+        with self._lock:
             items, self._items = self._items, []
         if not items:
             return [], None
@@ -131,19 +128,14 @@ class LatestSlot:
     def take_older(self):
         """``(superseded, newest)``: every item but the newest, which stays in the slot
         (``([], None)`` when it is empty)."""
-        with self._cv:
+        with self._lock:
             if not self._items:
                 return [], None
             older, self._items = self._items[:-1], self._items[-1:]
             return older, self._items[0]
 
-    def close(self) -> None:
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
-
     def __len__(self) -> int:
-        with self._cv:
+        with self._lock:
             return len(self._items)
 
 
