@@ -34,6 +34,7 @@
     polygon: inscribed         # inscribed | circumscribed
     f_max: 1500.0              # N, maximum GH compression (disloc+comp)
     tol: 1.0                   # N, ICHM tolerance
+    tol_relative: 0.0          # polytope tolerance = max(tol, tol_relative x largest named capacity)
     max_lps: 20000             # LP budget per cycle
     time_budget: 0.0           # s of polytope compute per cycle (0 = none: the next input cuts it)
     lp_threads: 0             # compiled LP kernel threads (0 = the usable cores minus one)

@@ -41,7 +41,7 @@ float64[] coordinates         # rad, the posture actually used (after clamping, 
 # ---- configuration ------------------------------------------------------------------------
 string constraints            # GH constraint mode: "none" | "disloc" | "disloc+comp"
 float64 f_max                 # N, maximum allowed GH compression (used with "disloc+comp")
-float64 tolerance             # N, requested ICHM convergence tolerance
+float64 tolerance             # N, the polytope's tolerance: tol, or max(tol, tol_relative x largest named capacity)
 float64 tolerance_reached     # N, largest remaining distance between inner and outer bound
 uint32 lp_count               # number of linear programs solved for this set
 float64 compute_time          # s, wall-clock time of the computation

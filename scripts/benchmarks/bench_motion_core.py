@@ -58,6 +58,8 @@ def summary(r: dict) -> dict:
         **{f"{k}_ms": {"p50": pct(v, 50), "p99": pct(v, 99), "max": float(v.max()) if len(v) else float("nan")} for k, v in ms.items()},
         "stage2_phases_p50_ms": phases,
         "polytope_lps": {"p50": pct(r["lps"][warm], 50), "p99": pct(r["lps"][warm], 99)},
+        "polytope_tol_n": {"p50": pct(r["tol_used"][warm], 50), "max": float(np.max(r["tol_used"][warm], initial=0.0))},
+        "polytope_tol_reached_n": {"p50": pct(r["tol_reached"][warm], 50), "p99": pct(r["tol_reached"][warm], 99)},
         "share_total_over_10ms": float(np.mean(ms["total"] > PERIOD_S * 1e3)) if warm.any() else float("nan"),
         "stage1_backend_lps": int(r["backend"].sum()),
         "stage1_pivots_p50": pct(r["pivots"], 50),
@@ -76,12 +78,15 @@ def main() -> int:
     ap.add_argument("--recording", nargs="*", default=[], help="more JointState recordings (paths)")
     ap.add_argument("--reach-step", type=float, default=0.05, help="deg per sample of the smooth reach")
     ap.add_argument("--tol", type=float, default=TOL)
+    ap.add_argument(
+        "--tol-relative", type=float, default=0.0, help="polytope tolerance = max(tol, this x largest named capacity)"
+    )
     ap.add_argument("--check-every", type=int, default=50, help="compare stage 1 with cold LPs every N cycles")
     args = ap.parse_args()
     limit_blas_threads()
     load0 = load_average()
     model = load_model("myoarm")
-    opts = WFSOptions(tol=args.tol)
+    opts = WFSOptions(tol=args.tol, tol_relative=args.tol_relative)
     named = np.array(list(NAMED_DIRECTIONS.values()))
     runs = {}
     for name, Q in motion_sets(args.recording, args.reach_step).items():
@@ -95,6 +100,8 @@ def main() -> int:
                 "i": 0,
                 **{k: np.zeros(n) for k in ("stage1", "stage2", "total", "matrices", "lines")},
                 "lps": np.zeros(n, int),
+                "tol_used": np.zeros(n),
+                "tol_reached": np.zeros(n),
                 "backend": np.zeros(n, int),
                 "pivots": np.zeros(n, int),
                 "warm": np.zeros(n, bool),
@@ -115,6 +122,7 @@ def main() -> int:
                 r["stage1"][i], r["stage2"][i], r["total"][i] = t["stage1"], t["ichm"], t["total"]
                 r["matrices"][i], r["lines"][i] = t["matrices"], t["capacities"]
                 r["lps"][i], r["warm"][i] = res.lp_count, res.warm
+                r["tol_used"][i], r["tol_reached"][i] = res.tol, res.tol_reached
                 r["backend"][i], r["pivots"][i] = cyc.exact.backend_lps, cyc.exact.pivots
                 for k, v in res.phases.items():
                     r["phases"].setdefault(k, np.zeros(len(r["Q"])))[i] = v
@@ -130,6 +138,7 @@ def main() -> int:
         "machine": machine_info(load0),
         "wall_s": wall,
         "tol_n": args.tol,
+        "tol_relative": args.tol_relative,
         "targets_ms": TARGETS,
         "runs": {f"{name}/threads{nt}": summary(r) for (name, nt), r in runs.items()},
     }

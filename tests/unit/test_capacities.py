@@ -119,3 +119,17 @@ def test_the_engine_answers_the_extra_directions_and_the_first_direction_jrf(arm
     assert np.isfinite(cyc.jrf_world).all() and cyc.status == "ok"
     np.testing.assert_allclose(lp.force(cyc.exact.tensions[0]), lam * D[0], atol=1e-6)
     np.testing.assert_allclose(cyc.jrf_world, lp.jrf_world(cyc.exact.tensions[0]))
+
+
+def test_tol_relative_sets_the_polytope_tolerance_from_the_exact_capacities(arm):
+    """The polytope is refined to max(tol, tol_relative x the largest named capacity), and says so."""
+    q = np.full(7, 0.2)
+    fine = CapacityEngine(arm, WFSOptions(tol=0.5)).compute(q)
+    coarse = CapacityEngine(arm, WFSOptions(tol=0.5, tol_relative=0.02)).compute(q)
+    want = max(0.5, 0.02 * max(coarse.named.values()))
+    assert want > 0.5 and coarse.result.tol == pytest.approx(want)
+    assert coarse.result.status == "ok" and coarse.result.tol_reached <= want
+    assert coarse.result.lp_count < fine.result.lp_count
+    assert coarse.named == fine.named  # stage 1 is exact either way
+    with pytest.raises(ValueError):
+        WFSOptions(tol_relative=1.0)

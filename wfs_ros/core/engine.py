@@ -225,7 +225,12 @@ class CapacityEngine:
         t0 = time.perf_counter()
         if deadline is None and self._options.time_budget > 0:
             deadline = t0 + self._options.time_budget - self._reserve
-        res = solve_wfs(cyc.lp, self._options, self._backend, self._seeds if self._warm else None, deadline, preempt)
+        opts = self._options
+        if opts.tol_relative > 0:
+            named = np.array(list(cyc.named.values()), float)
+            big = float(np.max(named[np.isfinite(named)], initial=0.0))
+            opts = opts.with_(tol=max(opts.tol, opts.tol_relative * big))
+        res = solve_wfs(cyc.lp, opts, self._backend, self._seeds if self._warm else None, deadline, preempt)
         # a status change or failure: the next cycle starts cold; a cut polytope is handed on, so
         # the next cycle goes on refining it
         go_on = res.ok and (res.status == Status.OK or res.budget_cut)

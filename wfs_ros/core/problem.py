@@ -33,6 +33,8 @@ class WFSOptions:
     f_max: float = cv.F_MAX  # N
     gravity: bool = False
     tol: float = cv.TOL  # N
+    # the polytope's tolerance is max(tol, tol_relative x the largest named capacity of the cycle)
+    tol_relative: float = 0.0
     max_lps: int = 20000
     lp: str = "highs"
     # s per cycle of CapacityEngine.compute (0: none): once spent, the ICHM answers with the
@@ -52,6 +54,8 @@ class WFSOptions:
             raise ValueError("f_max must be positive (N)")
         if not self.tol > 0:
             raise ValueError("tol must be positive (N)")
+        if not (0.0 <= self.tol_relative < 1.0):
+            raise ValueError("tol_relative must be in [0, 1) (a fraction of the largest named capacity)")
         if self.max_lps < 10:
             raise ValueError("max_lps must be at least 10")
         if not (self.time_budget >= 0.0 and np.isfinite(self.time_budget)):

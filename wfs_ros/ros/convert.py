@@ -286,6 +286,8 @@ def wfs_message(
     m = _base(stamp_ns, frame_id, model, cycle.state.coordinates, options, directions)
     m.status = code
     m.status_text = text
+    if math.isfinite(res.tol):
+        m.tolerance = float(res.tol)  # the polytope's own (tol_relative may raise it above tol)
     m.coordinates = f64(cycle.q)
     m.tolerance_reached = float(res.tol_reached)
     m.lp_count = int(res.lp_count)

@@ -130,6 +130,12 @@ PARAMETERS: tuple[Param, ...] = (
     Param("polygon", OPTIONS.polygon, f"polygon kind: {one_of(POLYGON_KINDS)}", choices=POLYGON_KINDS),
     Param("f_max", OPTIONS.f_max, "maximum GH compression (N), with constraints=disloc+comp", (1.0, 1e5)),
     Param("tol", OPTIONS.tol, "ICHM convergence tolerance (N)", (1e-3, 1e3)),
+    Param(
+        "tol_relative",
+        OPTIONS.tol_relative,
+        "the polytope's tolerance is max(tol, tol_relative x the cycle's largest named capacity); 0 = tol",
+        (0.0, 0.5),
+    ),
     Param("max_lps", OPTIONS.max_lps, "LP budget per cycle (ICHM iteration cap)", (10, 10_000_000)),
     Param(
         "time_budget",
@@ -341,6 +347,7 @@ def build_runtime_config(v: dict, node_name: str = "/wfs_node") -> RuntimeConfig
         f_max=float(v["f_max"]),
         gravity=bool(v["gravity"]),
         tol=float(v["tol"]),
+        tol_relative=float(v["tol_relative"]),
         max_lps=int(v["max_lps"]),
         lp=v["lp"],
         time_budget=float(v["time_budget"]),
