@@ -167,11 +167,14 @@ def test_assistance_over_dds(tmp_path):
     try:
         for p in (node, ctrl):
             wait_until(chk.matched, TIMEOUT, "node, controller and checker endpoints", p)
-        # the capacity along U at this posture (not a configured direction: read from the polytope,
-        # which the answers carry from the second on: the newest finished one, the previous stamp's)
-        chk.step(np.zeros(3), np.zeros(3), (node, ctrl))
-        cap0, _ = chk.step(np.zeros(3), np.zeros(3), (node, ctrl))
-        c = capacity_along(cap0, U)
+        # the capacity along U at this posture (not a configured direction: read from the polytope the
+        # answers carry, the newest finished one; the first answers may come before any polytope is)
+        c = math.nan
+        for _ in range(20):
+            cap0, _ = chk.step(np.zeros(3), np.zeros(3), (node, ctrl))
+            c = capacity_along(cap0, U)
+            if not math.isnan(c):
+                break
         assert 10.0 < c < 1e4
         rows, assist_prev = [], np.zeros(3)
         for k in STEPS:
