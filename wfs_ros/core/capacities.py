@@ -2,11 +2,12 @@
 
 The capacity along a unit direction ``u`` is the largest ``lam`` with ``F(t) = lam u`` for some
 feasible tensions ``t``.  Restricting the forces to the line through zero along ``u`` adds two
-equality rows ``W^T F(t) = 0`` (``W`` an orthonormal basis of the plane normal to ``u``, :func:`~.kernels.lines.plane_of`) to a
-posture's :class:`~.problem.LPData`; the capacity is then that LP's maximum of ``u . F(t)``
-(:func:`line_lp`).  Each direction keeps the optimal simplex basis of its last LP, so along a
-motion its next LP is a few compiled pivots (:func:`~.kernels.simplex.solve_batch`); a start that
-is no longer feasible, or pivots that give up, go to the LP backend (HiGHS, one model per
+equality rows ``W^T F(t) = 0`` (``W`` an orthonormal basis of the plane normal to ``u``,
+:func:`~.kernels.lines.plane_of`) to a posture's :class:`~.problem.LPData`; the capacity is then
+that LP's maximum of ``u . F(t)`` (:func:`line_lp`).  Each direction keeps the optimal simplex
+basis of its last LP, so its next LP is compiled pivots from it, after a compiled phase 1 when the
+new matrices moved the basis out of its bounds (:func:`~.kernels.lines.solve_lines`); a direction
+without a stored basis, or whose pivots give up, goes to the LP backend (HiGHS, one model per
 direction with its own hot start).
 
 Every value is an LP optimum whose dual bound is within ``tol`` of it: exact, not read from a
