@@ -47,14 +47,16 @@ def start_rerun(v: dict, cfg: param_table.RuntimeConfig, node_name: str, logger,
 
 
 def warm_up(engines, model, model_name: str, cfg: param_table.RuntimeConfig, logger) -> float:
-    """One cycle at the middle of the model's ranges through the engines (the first one also
-    through the message builders): numba loads or compiles the kernels, HiGHS and the caches
-    start; then the warm state is dropped, so the first input starts cold as before, without the
-    one-off costs.  Returns the seconds it took."""
+    """A cold cycle at the middle of the model's ranges and a few warm ones next to it through the
+    engines (the first cycle also through the message builders): numba loads or compiles the
+    kernels of both paths (a kernel first compiled while inputs arrive would stall the node for
+    seconds), HiGHS and the caches start; then the warm state is dropped, so the first input
+    starts cold, without the one-off costs.  Returns the seconds it took."""
     from .convert import PolytopeFaces, capacity_message, wfs_message
 
     t0 = time.perf_counter()
-    q = np.mean(np.asarray(model.ranges, float), axis=1)
+    lo, hi = np.asarray(model.ranges, float).T
+    q = 0.5 * (lo + hi)
     for k, eng in enumerate(engines):
         if eng is None:
             continue
@@ -64,6 +66,8 @@ def warm_up(engines, model, model_name: str, cfg: param_table.RuntimeConfig, log
                 kw = dict(frame_id=cfg.frame_id, directions=cfg.directions)
                 capacity_message(cyc, 1, polytope=PolytopeFaces.of(cyc, 1), **kw)
                 wfs_message(cyc, 1, model=model_name, options=cfg.options, **kw)
+            for step in range(1, 4):  # warm cycles: seeds, the kept triangulation, phase 1
+                eng.compute(np.clip(q + np.radians(1.0) * step, lo, hi), extra={"force": np.ones(3)})
         except Exception as exc:  # noqa: BLE001 - the first input will say what is wrong
             logger.warning(f"warm-up cycle failed: {type(exc).__name__}: {exc}")
         eng.reset()
