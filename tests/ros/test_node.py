@@ -269,7 +269,10 @@ def test_playback_one_answer_per_stamp_and_content(tmp_path, reference):
             assert c.status == a.status and c.status_text == a.status_text
             assert len(c.face_planes) == 0 and all(math.isnan(x) for x in c.capacities)
             assert math.isnan(c.gh_jrf.x) and not c.capacities_exact
-    assert with_planes >= len(computed) - 1
+    # the first answers may come before any polytope is finished; from the first one on, every
+    # computed answer carries one (no polytope fails in this playback)
+    flags = [len(c.face_planes) > 0 for c in caps if by_stamp[_stamp(c)].status in GEOMETRY_CODES]
+    assert with_planes and all(flags[flags.index(True) :]), flags
 
     model, eng = reference
     names = list(NAMED_DIRECTIONS)
