@@ -255,7 +255,9 @@ def _bag(path: Path, stamps, qs) -> None:
 
 def test_default_depth_10_subscriber_gets_every_stamp_after_slow_cycles(tmp_path):
     domain = DOMAINS[2]
-    proc = _start(domain, tmp_path, "-p", "time_budget:=0.0")  # cold cycles at the jumps run to the end
+    # inputs superseded in runs: cycles at most 20 Hz (the capacities are too fast for cold cycles at
+    # the jumps to supersede anything; max_rate makes the node skip inputs as a slow cycle would)
+    proc = _start(domain, tmp_path, "-p", "max_rate:=20.0")
     peer = Peer(domain)  # rclpy's default: reliable, keep last 10
     # 100 Hz from the first input on, with posture jumps (cold cycles); smooth otherwise
     t0 = time.time_ns() - 30 * 10**9
