@@ -126,15 +126,17 @@ class CapacityEngine:
     def configure(self, options: WFSOptions | None = None, *, warm: bool | None = None, directions=None) -> None:
         """New options, warm-start switch or configured directions; any change of options or warm
         start makes the next cycle cold."""
+        cold = False
         if options is not None and options != self._options:
             if options.lp != self._options.lp:
                 self._backend = make_backend(options.lp)
             self._lines.configure(options.lp, options.tol)
-            self._lines.reset()
             self._options = options
-            self.reset()
+            cold = True
         if warm is not None and bool(warm) != self._warm:
             self._warm = bool(warm)
+            cold = True
+        if cold:  # both stages start cold
             self._lines.reset()
             self.reset()
         if directions is not None:
