@@ -10,18 +10,21 @@ import pytest
 
 from wfs_ros import limit_blas_threads
 from wfs_ros.models import OSIM_NAME, default_osim_path
+from wfs_ros.ros.dds import PROFILE_DISCOVERY_RANGE
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 # one BLAS thread, as in the programs the tests start (wfs_ros.limit_blas_threads)
 limit_blas_threads()
 
-# Every ROS participant of the test session stays on this host.  This process: localhost discovery
-# and the node's loopback Fast DDS profile, to which rmw adds its own shared-memory and UDPv4
-# transports in LOCALHOST mode (so its checking subscribers are configured like an ordinary ROS
-# process's).  The node and the other children of the tests get the profile alone
-# (wfs_ros.ros.dds.loopback_env: UDPv4 on 127.0.0.1, no shared memory).
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# Every ROS participant of the test session stays on this host, on the node's loopback Fast DDS
+# profile (wfs_ros.ros.dds: UDPv4 on 127.0.0.1, no shared memory).  This process takes the profile
+# alone, as the node does: with LOCALHOST, rmw would add its shared-memory transport, and a segment
+# left half-made by a process killed in Fast DDS' shared-memory code makes every later participant
+# spin in its creation, holding the GIL.  Children started with tests.helpers.processes.process_env
+# get LOCALHOST on top of the profile (rmw then adds shared memory in them); the deliberately
+# ordinary processes of test_reliability get rmw's defaults.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = PROFILE_DISCOVERY_RANGE
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
     import tempfile

@@ -35,7 +35,7 @@ BUILD_CMD = f"scripts/build_msgs.sh {sys.prefix}   (or scripts/setup_env.sh)"
 
 
 def _ros_env() -> None:
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # under pytest: the conftest's
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 
