@@ -321,7 +321,8 @@ def ros_env(monkeypatch):
         PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
         PYTHONUNBUFFERED="1",
     )
-    for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "AMENT_PREFIX_PATH"):
+    # this process keeps the conftest's discovery range (the loopback profile alone, no shared memory)
+    for k in ("ROS_DOMAIN_ID", "AMENT_PREFIX_PATH"):
         monkeypatch.setenv(k, env[k])
     return env
 
