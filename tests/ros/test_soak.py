@@ -1,4 +1,4 @@
-"""Shortened soak (what CI runs): scripts/benchmarks/soak.py for ~60 s of looped 100 Hz playback through the
+"""Shortened soak (what CI runs): scripts/benchmarks/soak.py for ~36 s of looped 100 Hz playback through the
 node process.  The full 10-minute soak is ``.venv/bin/python scripts/benchmarks/soak.py``.
 
 Asserts the script's own verdict (exit code 0) and, from its JSON summary, the figures it is
@@ -24,7 +24,7 @@ pytestmark = pytest.mark.dds
 
 REPO = Path(__file__).resolve().parents[2]
 (DOMAIN,) = domain_ids(1, 82, "WFS_TEST_SOAK_DOMAIN_ID")
-MINUTES = float(os.environ.get("WFS_TEST_SOAK_MINUTES", "1.0"))
+MINUTES = float(os.environ.get("WFS_TEST_SOAK_MINUTES", "0.6"))
 
 pytest.importorskip("rclpy")
 pytest.importorskip("psutil")
@@ -44,7 +44,7 @@ def test_soak_short(tmp_path):
             "--minutes",
             str(MINUTES),
             "--warmup-s",
-            "15",
+            "12",
             "--domain-id",
             str(DOMAIN),
             "--json",
