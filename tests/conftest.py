@@ -21,9 +21,9 @@ limit_blas_threads()
 # profile (wfs_ros.ros.dds: UDPv4 on 127.0.0.1, no shared memory).  This process takes the profile
 # alone, as the node does: with LOCALHOST, rmw would add its shared-memory transport, and a segment
 # left half-made by a process killed in Fast DDS' shared-memory code makes every later participant
-# spin in its creation, holding the GIL.  Children started with tests.helpers.processes.process_env
-# get LOCALHOST on top of the profile (rmw then adds shared memory in them); the deliberately
-# ordinary processes of test_reliability get rmw's defaults.
+# spin in its creation, holding the GIL.  The children inherit the same (tests.helpers.processes.
+# process_env); the deliberately ordinary processes of test_reliability and test_session_transport
+# get rmw's LOCALHOST defaults, and test_reliability's user-started node its own policy.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = PROFILE_DISCOVERY_RANGE
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):

@@ -315,7 +315,6 @@ def test_bundled_recording(traj):
 def ros_env(monkeypatch):
     env = dict(os.environ)
     env.update(
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
         ROS_DOMAIN_ID=str(DOMAIN_ID),
         AMENT_PREFIX_PATH=env.get("AMENT_PREFIX_PATH", sys.prefix),
         PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),

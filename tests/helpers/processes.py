@@ -11,9 +11,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 
-def process_env(domain: int, base: Mapping[str, str] | None = None, discovery: str | None = "LOCALHOST") -> dict:
-    """``base`` (default: this process's environment) with ``ROS_DOMAIN_ID=domain``, unbuffered
-    output, the repository first on PYTHONPATH and, unless ``discovery`` is None,
+def process_env(domain: int, base: Mapping[str, str] | None = None, discovery: str | None = None) -> dict:
+    """``base`` (default: this process's environment, whose discovery range and loopback profile
+    the conftest set: UDPv4 on 127.0.0.1, no shared memory) with ``ROS_DOMAIN_ID=domain``,
+    unbuffered output, the repository first on PYTHONPATH and, unless ``discovery`` is None,
     ``ROS_AUTOMATIC_DISCOVERY_RANGE=discovery``."""
     env = dict(os.environ if base is None else base)
     env.update(ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")

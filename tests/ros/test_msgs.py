@@ -232,7 +232,7 @@ def msgs():
 
 @pytest.fixture(scope="module")
 def child(msgs):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(DOMAIN_ID))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))  # the session's loopback profile
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     proc = subprocess.Popen(
         [sys.executable, os.path.abspath(__file__), "--child", TOPIC, CAP_TOPIC, SERVICE, str(DOMAIN_ID)],

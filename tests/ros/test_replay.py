@@ -40,7 +40,7 @@ from wfs_ros.ros.spinning import SpinningNode, wait_until
 
 def _env() -> dict:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    env.update(ROS_DOMAIN_ID=str(DOMAIN), PYTHONUNBUFFERED="1")  # the session's loopback profile
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return env
 
