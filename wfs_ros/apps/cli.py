@@ -90,11 +90,29 @@ def cmd_matrices(args) -> int:
     return 0
 
 
+def _read_profile(path: str) -> dict:
+    import yaml
+
+    with open(path, encoding="utf-8") as f:
+        profile = yaml.safe_load(f)
+    if not isinstance(profile, dict) or "strength_scale" not in profile:
+        raise CLIError(f"{path}: a subject profile needs a top-level strength_scale")
+    return profile
+
+
 def cmd_capacity(args) -> int:
+    from dataclasses import replace
+
+    from ..core.calibration import profile_scales
+    from ..core.fatigue import model_muscle_groups
     from ..core.solve import compute_wfs
 
     model = _load(args)
     state = model.state(_posture(args, model))
+    scales = None
+    if args.subject_profile:
+        scales = profile_scales(_read_profile(args.subject_profile), model_muscle_groups(model))
+        state = replace(state, t_min=state.t_min * scales, t_max=state.t_max * scales)
     try:
         opts = WFSOptions(
             constraints=args.constraints,
@@ -115,6 +133,9 @@ def cmd_capacity(args) -> int:
     out["model"] = state.model_name
     out["side"] = args.side
     out["posture_rad"] = state.q.tolist()
+    if scales is not None:
+        out["subject_profile"] = args.subject_profile
+        out["strength_scales"] = scales.tolist()
     if args.json:
         print(json.dumps(out))
     else:
@@ -125,6 +146,67 @@ def cmd_capacity(args) -> int:
         for k, v in res.named_capacity().items():
             print(f"  {k:>5s}: {v:8.1f} N")
     return 0 if Status(res.status).has_geometry else 1
+
+
+#: the columns of ``wfs calibrate --pushes``: the posture in degrees, the maximal force in N (thorax frame)
+PUSH_COLUMNS = (*COORDINATES, "fx", "fy", "fz")
+
+
+def read_pushes(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(q (n, 7) rad, forces (n, 3) N)`` of a pushes CSV (columns :data:`PUSH_COLUMNS`, degrees)."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise CLIError(f"{path}: no pushes")
+    missing = [c for c in PUSH_COLUMNS if c not in rows[0]]
+    if missing:
+        raise CLIError(f"{path}: missing columns {missing} (need {','.join(PUSH_COLUMNS)})")
+    try:
+        data = np.array([[float(r[c]) for c in PUSH_COLUMNS] for r in rows])
+    except (TypeError, ValueError) as exc:
+        raise CLIError(f"{path}: not a number: {exc}") from exc
+    return np.radians(data[:, : len(COORDINATES)]), data[:, len(COORDINATES) :]
+
+
+def cmd_calibrate(args) -> int:
+    import yaml
+
+    from ..core.calibration import calibrate
+    from ..core.fatigue import model_muscle_groups
+
+    model = _load(args)
+    q, forces = read_pushes(args.pushes)
+    states = []
+    for i, qi in enumerate(q):
+        try:
+            states.append(model.state(model.check_q(qi)))
+        except ModelError as exc:
+            raise CLIError(f"push {i}: {exc}") from exc
+    opts = WFSOptions(constraints=args.constraints, gravity=args.gravity)
+    groups = None if args.no_groups else model_muscle_groups(model)
+    cal = calibrate(states, forces, opts, groups)
+    profile = cal.to_profile()
+    profile["model"] = states[0].model_name
+    profile["side"] = args.side
+    profile["forces"] = args.forces
+    profile["constraints"] = args.constraints
+    with open(args.out, "w", encoding="utf-8") as f:
+        yaml.safe_dump(profile, f, sort_keys=False)
+    if args.json:
+        print(json.dumps(profile))
+    else:
+        print(
+            f"strength_scale {cal.strength_scale:.4f} (standard error {100 * cal.strength_scale_se:.1f} %), "
+            f"{len(cal.residuals)} pushes, rms residual {100 * cal.rms_residual:.1f} %"
+        )
+        for g, v in cal.group_scales.items():
+            print(f"  {g}: {v:.4f} (standard error {100 * cal.group_scales_se[g]:.1f} %)")
+        for g, why in cal.undetermined.items():
+            print(f"  {g}: not fitted: {why}")
+        print(f"wrote {args.out}")
+    return 0
 
 
 def _surrogate_spec(spec: str, surrogate: bool) -> str:
@@ -251,7 +333,22 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"shear/compression ratio, anterior-posterior ({d.ratio_ap:g})",
     )
     c.add_argument("--gravity", action="store_true", help="include the arm's weight (paper eq. bias_torque)")
+    c.add_argument(
+        "--subject-profile", metavar="PROFILE.yaml", help="scale the muscle forces by a profile of 'wfs calibrate'"
+    )
     c.set_defaults(func=cmd_capacity)
+    k = sub.add_parser("calibrate", help="fit the subject's strength scale from maximal pushes")
+    k.add_argument("--pushes", required=True, metavar="PUSHES.csv", help="columns " + ",".join(PUSH_COLUMNS))
+    k.add_argument("--out", required=True, metavar="PROFILE.yaml")
+    k.add_argument("--model", default="myoarm", help="myoarm (embedded, default) or PATH.osim")
+    _add_surrogate_arg(k)
+    k.add_argument("--side", choices=("right", "left"), default="right")
+    k.add_argument("--forces", choices=FORCE_MODELS, default=FORCE_MODELS[0], help="muscle force model")
+    k.add_argument("--constraints", choices=CONSTRAINT_MODES, default=d.constraints)
+    k.add_argument("--gravity", action="store_true", help="include the arm's weight")
+    k.add_argument("--no-groups", action="store_true", help="fit the single scale only")
+    k.add_argument("--json", action="store_true", help="print the profile as one JSON object")
+    k.set_defaults(func=cmd_calibrate)
     s = sub.add_parser("study", help="reproduce the paper's tables and figures")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--model", default="myoarm", help="myoarm, PATH.osim or both")

@@ -8,8 +8,12 @@
    reached tolerance, and the next cycle goes on refining it).
 
 :meth:`CapacityEngine.compute` runs both, for the CLI, the study and the atlas.  The engine owns
-every piece of its state: callers change it through :meth:`configure`, :meth:`reset` and
-:meth:`recover` only.
+every piece of its state: callers change it through :meth:`configure`, :meth:`reset`,
+:meth:`recover`, :meth:`set_strength` and :meth:`set_residual` only.
+
+Tension bounds: the model's ``t_min, t_max`` times the subject's strength scale ``s`` (both: a
+stronger muscle has proportionally more passive force too), and with a residual capacity ``rc``
+(fatigue) ``t_max = t_min + rc (t_max - t_min)``: fatigue takes active force only.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -52,6 +56,10 @@ class Cycle:
     # s: matrices, constraints, capacities, stage1; after refine also ichm, total
     timings: dict[str, float] = field(default_factory=dict)
     force: Any = None  # the measured hand force's ForceAnalysis (core.force_analysis), set by the node
+    # with a residual capacity set (CapacityEngine.set_residual): N, exact, the fresh capacities
+    # along the named directions, and the fresh upper tension bounds (N); else empty and None
+    fresh_named: dict[str, float] = field(default_factory=dict)
+    fresh_ub: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -91,6 +99,9 @@ class CapacityEngine:
         self._seeds: BasisSet | None = None
         self._V2: np.ndarray | None = None
         self._reserve = 0.0  # s: the last cycle's time after its ICHM loop (assembly, capacities)
+        self._strength: np.ndarray | float = 1.0  # the subject's scale of t_min and t_max
+        self._residual: np.ndarray | None = None  # (m,) fatigue: the fraction of active force left
+        self._fresh_lines: CapacityLPs | None = None  # the fresh named capacities' LPs
 
     # -- state, read-only from outside
     @property
@@ -131,6 +142,8 @@ class CapacityEngine:
             if options.lp != self._options.lp:
                 self._backend = make_backend(options.lp)
             self._lines.configure(options.lp, options.tol)
+            if self._fresh_lines is not None:
+                self._fresh_lines = CapacityLPs(options.lp, tol=options.tol)
             self._options = options
             cold = True
         if warm is not None and bool(warm) != self._warm:
@@ -141,6 +154,63 @@ class CapacityEngine:
             self.reset()
         if directions is not None:
             self._directions = _unit_rows(directions)
+
+    @property
+    def strength(self) -> np.ndarray | float:
+        """The subject's strength scale of the tension bounds (a number or one per muscle)."""
+        return self._strength.copy() if isinstance(self._strength, np.ndarray) else self._strength
+
+    @property
+    def residual(self) -> np.ndarray | None:
+        """(m,) the residual capacity of each muscle (None: fresh)."""
+        return None if self._residual is None else self._residual.copy()
+
+    def set_strength(self, scale) -> None:
+        """The subject's strength: ``scale`` (a positive number or one per muscle) multiplies
+        ``t_min`` and ``t_max``.  A change makes both stages start cold, as :meth:`configure`."""
+        arr = np.asarray(scale, dtype=float)
+        if not (np.all(np.isfinite(arr)) and np.all(arr > 0)) or arr.ndim > 1:
+            raise ValueError("strength scale must be a positive finite number or one per muscle")
+        new: np.ndarray | float = float(arr) if arr.ndim == 0 else arr.copy()
+        if np.array_equal(np.asarray(new), np.asarray(self._strength)):
+            return
+        self._strength = new
+        self._lines.reset()
+        self.reset()
+
+    def set_residual(self, residual, max_step: float = 0.05) -> None:
+        """Fatigue: ``residual`` ((m,) in [0, 1], the fraction of each muscle's active force left;
+        None: fresh) scales the active part of ``t_max`` from the next cycle on.  The cycles stay
+        warm through steps of at most ``max_step`` (fatigue moves the bounds less per cycle than a
+        posture step of the Hill model does); a larger change, or switching it on or off, makes
+        both stages start cold."""
+        if residual is None:
+            if self._residual is not None:
+                self._residual = None
+                self._fresh_lines = None
+                self._lines.reset()
+                self.reset()
+            return
+        rc = np.asarray(residual, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(rc)) or np.any(rc < 0) or np.any(rc > 1):
+            raise ValueError("residual capacities must be finite and in [0, 1]")
+        old = self._residual
+        if old is None or old.shape != rc.shape or float(np.max(np.abs(rc - old))) > max_step:
+            self._lines.reset()
+            self.reset()
+        if self._fresh_lines is None:
+            self._fresh_lines = CapacityLPs(self._options.lp, tol=self._options.tol)
+        self._residual = rc.copy()
+
+    def bounds(self, state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(t_min, t_max, t_max_fresh)`` (N) of ``state`` for this subject and fatigue state."""
+        lb = np.asarray(state.t_min, float) * self._strength
+        fresh = np.asarray(state.t_max, float) * self._strength
+        if self._residual is None:
+            return lb, fresh, fresh
+        if self._residual.shape != lb.shape:
+            raise ValueError(f"{len(self._residual)} residual capacities for {len(lb)} muscles")
+        return lb, lb + self._residual * (fresh - lb), fresh
 
     def reset(self) -> None:
         """Forget the polytope's warm-start state (its next cycle is cold) and the last cycle.  The
@@ -156,6 +226,8 @@ class CapacityEngine:
         self.reset()
         self._backend = make_backend(self._options.lp)
         self._lines = CapacityLPs(self._options.lp, tol=self._options.tol)
+        if self._fresh_lines is not None:
+            self._fresh_lines = CapacityLPs(self._options.lp, tol=self._options.tol)
 
     # -- stage 1
     def capacities(self, q, directions=None, extra: Mapping[str, Any] | None = None) -> Cycle:
@@ -169,7 +241,8 @@ class CapacityEngine:
             self.reset()
         self._q_prev = q
         t1 = time.perf_counter()
-        lp = build_lp(state, self._options, previous_V2=self._V2 if self._warm else None)
+        lb, ub, ub_fresh = self.bounds(state)
+        lp = build_lp(state, self._options, previous_V2=self._V2 if self._warm else None, bounds=(lb, ub))
         self._V2 = lp.V2
         t2 = time.perf_counter()
         D = self._directions if directions is None else _unit_rows(directions)
@@ -180,6 +253,12 @@ class CapacityEngine:
         if not self._warm:
             self._lines.reset()
         ex = self._lines.solve(lp, U, keys)
+        fresh: dict[str, float] = {}
+        if self._fresh_lines is not None and self._residual is not None:
+            if not self._warm:
+                self._fresh_lines.reset()
+            fx = self._fresh_lines.solve(replace(lp, ub=ub_fresh), _NAMED, list(NAMED_DIRECTIONS))
+            fresh = dict(zip(NAMED_DIRECTIONS, np.where(fx.exact, fx.values, np.nan).tolist()))
         t3 = time.perf_counter()
         nd, nn = len(D), len(_NAMED)
         status, detail = Status.OK, ""
@@ -202,6 +281,8 @@ class CapacityEngine:
             status=status,
             detail=detail,
             jrf_world=jrf,
+            fresh_named=fresh,
+            fresh_ub=ub_fresh if fresh else None,
             timings={"matrices": t1 - t0, "constraints": t2 - t1, "capacities": t3 - t2, "stage1": t3 - t0},
         )
         self._last = cyc

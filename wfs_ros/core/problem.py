@@ -135,8 +135,9 @@ class LPData:
         return out
 
 
-def build_lp(state, options: WFSOptions, previous_V2: np.ndarray | None = None) -> LPData:
-    """LP data of ``state`` (an :class:`~wfs_ros.models.base.ArmState`) under ``options``."""
+def build_lp(state, options: WFSOptions, previous_V2: np.ndarray | None = None, bounds=None) -> LPData:
+    """LP data of ``state`` (an :class:`~wfs_ros.models.base.ArmState`) under ``options``, with
+    the tension bounds ``bounds = (t_min, t_max)`` (N) instead of the state's when given."""
     J, L = np.asarray(state.J, float), np.asarray(state.L, float)
     n = J.shape[1]
     m = L.shape[0]
@@ -156,8 +157,8 @@ def build_lp(state, options: WFSOptions, previous_V2: np.ndarray | None = None) 
         b_eq=b_eq,
         G=np.zeros((0, m)),
         h=np.zeros(0),
-        lb=np.asarray(state.t_min, float).copy(),
-        ub=np.asarray(state.t_max, float).copy(),
+        lb=np.asarray(state.t_min if bounds is None else bounds[0], float).copy(),
+        ub=np.asarray(state.t_max if bounds is None else bounds[1], float).copy(),
         jrf_M=jrf_M,
         jrf_m0=jrf_m0,
         R_0_GF=np.asarray(state.R_0_GF, float),

@@ -1,0 +1,251 @@
+"""A subject's strength from a few maximal pushes: scales of the model's maximal isometric forces.
+
+Each push ``i`` is a posture ``q_i`` and the maximal hand force ``m_i`` (N, model world frame)
+measured there; the model predicts the capacity ``c_i(s)`` along ``m_i``'s direction with the
+tension bounds scaled by ``s`` (``t_min`` and ``t_max`` both, as
+:meth:`~.engine.CapacityEngine.bounds`).  Scaling both bounds by ``s`` scales the feasible forces
+by exactly ``s`` when the GH limits are cones (``disloc``, ``none``) and gravity is off; the
+compression limit ``f_max`` and the arm's weight do not scale, so :func:`calibrate` evaluates
+``c_i(s)`` at the fitted scale and iterates rather than assuming linearity (the reported
+``nonlinearity`` is the largest ``|c_i(s) / (s c_i(1)) - 1|``).
+
+1. One scale: ``mean_i log(m_i / c_i(s)) = 0`` (force noise taken as relative), solved by the
+   secant method in ``log s``, with the relative residuals ``m_i / c_i(s) - 1`` and the standard
+   error of ``log s`` (that of the mean log residual over the mean sensitivity
+   ``d log c_i / d log s``; a sensitivity below ``min_sensitivity`` is refused: the GH limits,
+   not the muscles, bound those pushes).
+2. Per muscle group (:data:`~.fatigue.GROUPS`): a Gauss-Newton step in the log scales of the
+   groups the pushes determine, from the sensitivities ``d log c_i / d log s_g`` (finite
+   differences); a group is fitted only if its sensitivity over the pushes reaches
+   ``min_sensitivity``, the fitted groups' sensitivity matrix has a condition number below
+   ``max_condition`` and at least two pushes are left over; the others keep the single scale.
+
+An ill-posed calibration raises :class:`CalibrationError` with the reason: fewer than
+``MIN_PUSHES`` pushes, non-finite or near-zero forces, directions all within
+``COLLINEAR_DEG`` of one line, or a push whose direction the model has no capacity along.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .capacities import CapacityLPs
+from .problem import WFSOptions, build_lp
+
+MIN_PUSHES = 3
+COLLINEAR_DEG = 5.0
+MIN_FORCE_N = 1.0
+
+
+class CalibrationError(ValueError):
+    """The pushes do not determine the subject's strength (the message says why)."""
+
+
+@dataclass
+class Calibration:
+    """The fitted strength: ``strength_scale`` and, where determined, ``group_scales``."""
+
+    strength_scale: float
+    strength_scale_se: float  # standard error of log(strength_scale): relative
+    residuals: list[float]  # m_i / c_i(s) - 1 per push
+    rms_residual: float
+    nonlinearity: float  # max |c_i(s) / (s c_i(1)) - 1|
+    group_scales: dict[str, float] = field(default_factory=dict)  # only the determined groups
+    group_scales_se: dict[str, float] = field(default_factory=dict)  # relative
+    group_residuals: list[float] = field(default_factory=list)
+    undetermined: dict[str, str] = field(default_factory=dict)  # group -> why it was not fitted
+    model_capacities: list[float] = field(default_factory=list)  # N, c_i(strength_scale)
+
+    def scales(self, groups: Sequence[str]) -> np.ndarray:
+        """(m,) the scale of each muscle (``groups``: each muscle's group)."""
+        return profile_scales(self.to_profile(), groups)
+
+    def to_profile(self) -> dict:
+        """The subject profile (YAML-ready: plain floats, lists and dicts)."""
+        return {
+            "strength_scale": float(self.strength_scale),
+            "strength_scale_se": float(self.strength_scale_se),
+            "group_scales": {k: float(v) for k, v in self.group_scales.items()},
+            "group_scales_se": {k: float(v) for k, v in self.group_scales_se.items()},
+            "fit": {
+                "pushes": len(self.residuals),
+                "residuals": [float(r) for r in self.residuals],
+                "rms_residual": float(self.rms_residual),
+                "group_residuals": [float(r) for r in self.group_residuals],
+                "nonlinearity": float(self.nonlinearity),
+                "undetermined_groups": dict(self.undetermined),
+                "model_capacities_N": [float(c) for c in self.model_capacities],
+            },
+        }
+
+
+def profile_scales(profile: dict, groups: Sequence[str]) -> np.ndarray:
+    """(m,) each muscle's strength scale from a subject ``profile``: its group's entry of
+    ``group_scales`` if any, else ``strength_scale``."""
+    if not isinstance(profile, dict) or "strength_scale" not in profile:
+        raise ValueError("a subject profile needs a top-level strength_scale")
+    s = float(profile["strength_scale"])
+    per = dict(profile.get("group_scales") or {})
+    out = np.array([float(per.get(g, s)) for g in groups])
+    if not (np.all(np.isfinite(out)) and np.all(out > 0)):
+        raise ValueError(f"subject profile scales must be positive and finite, got {sorted(set(out.tolist()))}")
+    return out
+
+
+def check_pushes(forces: np.ndarray) -> np.ndarray:
+    """The unit push directions; raises :class:`CalibrationError` on ill-posed pushes."""
+    F = np.asarray(forces, float)
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise CalibrationError(f"forces must be (n, 3), got {F.shape}")
+    n = len(F)
+    if n < MIN_PUSHES:
+        raise CalibrationError(
+            f"{n} push(es): at least {MIN_PUSHES} are needed (one scale and its uncertainty need two spare pushes)"
+        )
+    if not np.all(np.isfinite(F)):
+        bad = np.flatnonzero(~np.all(np.isfinite(F), axis=1)).tolist()
+        raise CalibrationError(f"pushes {bad} have non-finite forces")
+    size = np.linalg.norm(F, axis=1)
+    if np.any(size < MIN_FORCE_N):
+        raise CalibrationError(f"pushes {np.flatnonzero(size < MIN_FORCE_N).tolist()} have |F| < {MIN_FORCE_N} N")
+    U = F / size[:, None]
+    sv = np.linalg.svd(U, compute_uv=False)
+    if sv[1] / sv[0] < math.sin(math.radians(COLLINEAR_DEG)):
+        raise CalibrationError(
+            f"the push directions are collinear (all within about {COLLINEAR_DEG:g} deg of one line): "
+            "they cannot tell strength from direction; push along at least two different directions"
+        )
+    return U
+
+
+class _Pushes:
+    """The capacities along the pushes for per-muscle scales (warm LPs, one key per push)."""
+
+    def __init__(self, states, U: np.ndarray, options: WFSOptions):
+        self.states, self.U, self.options = list(states), U, options
+        self.lines = CapacityLPs(options.lp, tol=min(options.tol, 0.01))
+        self.calls = 0
+
+    def capacities(self, scale: np.ndarray) -> np.ndarray:
+        out = np.empty(len(self.U))
+        for i, (st, u) in enumerate(zip(self.states, self.U)):
+            lb, ub = np.asarray(st.t_min, float) * scale, np.asarray(st.t_max, float) * scale
+            lp = build_lp(st, self.options, bounds=(lb, ub))
+            ex = self.lines.solve(lp, u[None, :], [i])
+            out[i] = ex.values[0] if ex.exact[0] else math.nan
+        self.calls += 1
+        return out
+
+
+def calibrate(
+    states: Sequence,
+    forces,
+    options: WFSOptions | None = None,
+    groups: Sequence[str] | None = None,
+    *,
+    min_sensitivity: float = 0.25,
+    max_condition: float = 20.0,
+    iterations: int = 8,
+) -> Calibration:
+    """Fit the strength scale(s) of ``states`` (the push postures' :class:`ArmState`) to the
+    measured maximal ``forces`` ((n, 3) N, model world frame).  ``groups``: each muscle's group
+    (None: no per-group fit)."""
+    opts = options or WFSOptions()
+    U = check_pushes(forces)
+    if len(states) != len(U):
+        raise CalibrationError(f"{len(states)} postures for {len(U)} forces")
+    meas = np.linalg.norm(np.asarray(forces, float), axis=1)
+    m = len(states[0].t_max)
+    pushes = _Pushes(states, U, opts)
+    c1 = pushes.capacities(np.ones(m))
+    bad = np.flatnonzero(~(np.isfinite(c1) & (c1 > MIN_FORCE_N)))
+    if bad.size:
+        raise CalibrationError(
+            f"pushes {bad.tolist()}: the model has no capacity along their directions at their postures "
+            f"({np.round(c1[bad], 3).tolist()} N); check the posture, the frame and the sign of the force "
+            "(the force the hand applies)"
+        )
+    # mean_i log(m_i / c_i(s)) = 0 by the secant method in log s, from the linear guess
+    x0, g0 = 0.0, float(np.mean(np.log(meas / c1)))
+    x = x0 + g0
+    c = c1
+    for _ in range(iterations):
+        c = pushes.capacities(np.full(m, math.exp(x)))
+        if not np.all(np.isfinite(c) & (c > 0)):
+            raise CalibrationError(f"the model has no capacity along some pushes at scale {math.exp(x):.4g}")
+        g = float(np.mean(np.log(meas / c)))
+        if abs(g) < 1e-6 or g == g0:
+            break
+        x, x0, g0 = x - g * (x - x0) / (g - g0), x, g
+    s = math.exp(x)
+    c = pushes.capacities(np.full(m, s))
+    h = 0.02
+    k = np.log(pushes.capacities(np.full(m, s * (1 + h))) / c) / math.log1p(h)  # d log c_i / d log s
+    if float(np.mean(k)) < min_sensitivity:
+        raise CalibrationError(
+            f"the pushes' capacities hardly depend on muscle strength (d log c / d log s = {np.mean(k):.2f}): "
+            "they are limited by the GH constraints (e.g. the compression limit f_max), so they do not "
+            "determine the strength; push at other postures or directions"
+        )
+    y = np.log(meas / c)
+    n = len(y)
+    se = float(np.std(y, ddof=1) / math.sqrt(n) / np.mean(k))
+    res = meas / c - 1.0
+    out = Calibration(
+        strength_scale=s,
+        strength_scale_se=se,
+        residuals=res.tolist(),
+        rms_residual=float(np.sqrt(np.mean(res**2))),
+        nonlinearity=float(np.max(np.abs(c / (s * c1) - 1.0))),
+        model_capacities=c.tolist(),
+    )
+    if groups is not None:
+        _fit_groups(out, pushes, meas, c, list(groups), min_sensitivity, max_condition)
+    return out
+
+
+def _fit_groups(out: Calibration, pushes: _Pushes, meas, c, groups, min_sens, max_cond) -> None:
+    names = list(dict.fromkeys(groups))
+    g = np.asarray(groups)
+    s = out.strength_scale
+    h = 0.02
+    G = np.zeros((len(meas), len(names)))
+    for j, name in enumerate(names):
+        scale = np.where(g == name, s * (1 + h), s)
+        G[:, j] = np.log(pushes.capacities(scale) / c) / math.log1p(h)
+    sens = np.sqrt(np.mean(G**2, axis=0))
+    chosen: list[int] = []
+    for j in np.argsort(-sens).tolist():
+        name = names[j]
+        if sens[j] < min_sens:
+            out.undetermined[name] = f"the pushes hardly load it (sensitivity {sens[j]:.2f} < {min_sens:g})"
+            continue
+        if len(meas) - (len(chosen) + 1) < 2:
+            out.undetermined[name] = f"too few pushes ({len(meas)}) for another group scale"
+            continue
+        cond = float(np.linalg.cond(G[:, chosen + [j]]))
+        if cond > max_cond:
+            out.undetermined[name] = f"not separable from the other groups with these pushes (condition {cond:.0f})"
+            continue
+        chosen.append(j)
+    if not chosen:
+        return
+    Gs = G[:, chosen]
+    y = np.log(meas / c)
+    delta, *_ = np.linalg.lstsq(Gs, y, rcond=None)
+    scale = np.full(len(groups), s)
+    for k, j in enumerate(chosen):
+        scale[g == names[j]] = s * math.exp(delta[k])
+    c2 = pushes.capacities(scale)
+    r = np.log(meas / c2)
+    dof = len(meas) - len(chosen)
+    sigma2 = float(np.sum(r**2) / dof)
+    cov = sigma2 * np.linalg.inv(Gs.T @ Gs)
+    for k, j in enumerate(chosen):
+        out.group_scales[names[j]] = float(s * math.exp(delta[k]))
+        out.group_scales_se[names[j]] = float(math.sqrt(cov[k, k]))
+    out.group_residuals = (meas / c2 - 1.0).tolist()
