@@ -86,3 +86,12 @@ float64 gh_ellipse_measure_at_force  # 1 = on the non-dislocation ellipse, < 1 i
 float64 gh_compression_at_force   # N, compression magnitude -F_n (positive: the head presses into the fossa)
 float64 max_activation            # largest t_i / t_max_i
 string force_status_text          # '' when the analysis is off; else "ok" or the reason for NaN fields
+
+# ---- muscle fatigue (parameter fatigue; empty, '' and NaN when it is off) ----------------------
+# With fatigue on, named_capacities and capacities are the fatigued ones (every muscle's active
+# force scaled by its residual capacity, 3CC-r model driven by the minimum-effort tensions of the
+# measured hand force, recovering at rest; docs/fatigue.md).
+float64[] fresh_named_capacities  # N, the fresh (unfatigued) capacity along each of named_directions
+string most_fatigued_group        # "shoulder", "elbow" or "wrist": the lowest residual capacity
+float64 most_fatigued_residual    # its residual capacity: fraction of its fresh active force left
+float64 endurance_time            # s, how much longer the current hand force can be held (inf: indefinitely)

@@ -283,7 +283,7 @@ class FatigueReport:
     step: StepKind
     groups: dict[str, float]  # each group's residual capacity (weighted by fresh active force)
     most_fatigued: str  # the group with the lowest residual capacity
-    endurance_s: float  # how much longer the current loads can be held (inf: indefinitely)
+    endurance_s: float  # s, how much longer the current force can be held (inf: indefinitely; NaN: unknown)
     resting: bool  # no measured force drove this step
 
 
@@ -291,12 +291,27 @@ class FatigueTracker:
     """Muscle fatigue driven by a capacity engine's cycles: each cycle's loads are the activations
     of the measured hand force's minimum-effort tensions (``Cycle.force.tensions``), or of the
     capacity along the force when no tensions produce it (the subject pushes at their limit), as
-    fractions of the fresh active forces (``Cycle.fresh_ub``); without a force: rest.  Not
-    thread-safe."""
+    fractions of the fresh active forces (``Cycle.fresh_ub``); without a force: rest.
 
-    def __init__(self, groups: Sequence[str], params: Mapping[str, FatigueParameters] = PARAMETERS, **kw):
+    The endurance estimate is how long the capacity along the force stays above ``|F|`` if it
+    goes on falling at its current rate (smoothed over ``rate_time_s``, from consecutive cycles at
+    the same posture and force direction): a linear extrapolation, so conservative (under a
+    constant load the 3CC-r decline slows down).  Not thread-safe."""
+
+    def __init__(
+        self,
+        groups: Sequence[str],
+        params: Mapping[str, FatigueParameters] = PARAMETERS,
+        rate_time_s: float = 2.0,
+        same_rad: float = math.radians(1.0),
+        **kw,
+    ):
         self.groups = tuple(groups)
         self.model = MuscleFatigue.for_groups(self.groups, params, **kw)
+        self.rate_time_s = float(rate_time_s)
+        self.same_rad = float(same_rad)
+        self._prev: tuple[int, np.ndarray, np.ndarray, float] | None = None  # stamp, q, unit force, capacity
+        self._rate = math.nan  # N/s, smoothed change of the capacity along the force
 
     @property
     def residual(self) -> np.ndarray:
@@ -304,6 +319,7 @@ class FatigueTracker:
 
     def reset(self) -> None:
         self.model.reset()
+        self._prev, self._rate = None, math.nan
 
     def loads(self, cyc) -> np.ndarray | None:
         """The cycle's loads (None: rest)."""
@@ -322,5 +338,32 @@ class FatigueTracker:
         weights = None if cyc is None or cyc.fresh_ub is None else cyc.fresh_ub - cyc.lp.lb
         g = group_residuals(self.model.residual, self.groups, weights)
         worst = min(g, key=lambda k: g[k])
-        hold = math.inf if load is None else float(np.min(self.model.hold_time(load), initial=math.inf))
+        hold = math.inf if load is None else self._endurance(int(stamp_ns), cyc)
+        if load is None:
+            self._prev, self._rate = None, math.nan
         return FatigueReport(kind, g, worst, hold, load is None)
+
+    def _endurance(self, stamp_ns: int, cyc) -> float:
+        F = np.asarray(cyc.force.applied_force, float)
+        size = float(np.linalg.norm(F))
+        c = float(cyc.extra.get("force", math.nan))
+        if not (size > 0 and math.isfinite(c)):
+            self._prev, self._rate = None, math.nan
+            return math.nan
+        u, q = F / size, np.asarray(cyc.q, float)
+        prev = self._prev
+        if prev is not None and stamp_ns > prev[0]:
+            same = float(np.max(np.abs(q - prev[1]))) <= self.same_rad and float(u @ prev[2]) >= math.cos(self.same_rad)
+            dt = (stamp_ns - prev[0]) * 1e-9
+            if same:
+                r = (c - prev[3]) / dt
+                a = min(1.0, dt / self.rate_time_s)
+                self._rate = r if math.isnan(self._rate) else (1 - a) * self._rate + a * r
+            else:
+                self._rate = math.nan
+        self._prev = (stamp_ns, q, u, c)
+        if c <= size:
+            return 0.0
+        if math.isnan(self._rate):
+            return math.nan  # not known yet
+        return (c - size) / -self._rate if self._rate < 0 else math.inf

@@ -153,7 +153,20 @@ def status_only_capacity(
     m.directions = f64(d)
     m.capacities = f64(np.full(len(d), math.nan))
     set_force_fields(m, None, force_text)
+    m.most_fatigued_residual = math.nan
+    m.endurance_time = math.nan
     return m
+
+
+def set_fatigue_fields(m: WrenchCapacity, cycle, report) -> None:
+    """The fatigue fields of a computed answer: the cycle's fresh named capacities and the
+    fatigue ``report`` (:class:`~wfs_ros.core.fatigue.FatigueReport`; None: fatigue off)."""
+    if cycle.fresh_named:
+        m.fresh_named_capacities = f64([cycle.fresh_named[k] for k in _NAMED])
+    if report is not None:
+        m.most_fatigued_group = report.most_fatigued
+        m.most_fatigued_residual = float(report.groups[report.most_fatigued])
+        m.endurance_time = float(report.endurance_s)
 
 
 class PolytopeFaces(NamedTuple):
@@ -186,10 +199,11 @@ def capacity_message(
     note: str = "",
     force=None,
     force_text: str = "",
+    fatigue=None,
 ) -> WrenchCapacity:
     """The compact answer for a cycle's stage 1 (exact capacities; a failed stage 1: its status,
     no capacity), with the face planes of ``polytope``; ``force`` / ``force_text``: see
-    :func:`set_force_fields`."""
+    :func:`set_force_fields`; ``fatigue``: :func:`set_fatigue_fields`."""
     ok = cycle.ok
     text = str(cycle.status) + (f": {cycle.detail}" if cycle.detail else "")
     if note:
@@ -205,6 +219,7 @@ def capacity_message(
     m.capacities_exact = bool(cycle.exact.all_exact)
     m.named_capacities = f64([cycle.named[k] for k in _NAMED])
     m.capacities = f64(cycle.capacities)
+    set_fatigue_fields(m, cycle, fatigue)
     m.gh_jrf.x, m.gh_jrf.y, m.gh_jrf.z = (float(v) for v in cycle.jrf_world)
     if polytope is not None:
         m.polytope_stamp = time_msg(polytope.stamp_ns)

@@ -40,6 +40,7 @@ from std_msgs.msg import Header
 
 from ..conventions import COORDINATES, Status
 from ..core.certify import check_result
+from ..core.fatigue import FatigueTracker, model_muscle_groups
 from ..core.force_analysis import ForceAnalyzer, ForceStatus, not_analysed
 from ..sinks.rerun_sink import CycleInfo
 from .convert import (
@@ -192,6 +193,7 @@ class CycleWorker:
         self._last_cycle = -math.inf
         self._template_cfg: RuntimeConfig | None = None
         self._template: tuple = ()
+        self.fatigue: FatigueTracker | None = None  # on with the parameter fatigue
 
     # -- configuration and state shared with the callbacks
     @property
@@ -284,6 +286,11 @@ class CycleWorker:
         if self.free_engine is not None:
             self.free_engine.configure(cfg.options.with_(constraints="none"), warm=cfg.warm)
         self.inputs.configure(cfg.out_of_range, cfg.future_tolerance_s)
+        if cfg.fatigue and self.fatigue is None:
+            self.fatigue = FatigueTracker(model_muscle_groups(self.engine.model))
+        elif not cfg.fatigue and self.fatigue is not None:
+            self.fatigue = None
+            self.engine.set_residual(None)
 
     def _preempt(self) -> bool:
         """Whether a newer input is due (stage 2 then gives way)."""
@@ -365,6 +372,15 @@ class CycleWorker:
         self.engine.recover()
         self.stats.count(Count.COLD_RESTART)
 
+    def _fatigue(self, stamp: int, cyc):
+        """Fatigue (parameter ``fatigue``): advance it to this stamp under the cycle's loads and
+        give the engine the new residual capacities (the next cycle's bounds); the report."""
+        if self.fatigue is None:
+            return None
+        report = self.fatigue.update(stamp, cyc if cyc.ok else None)
+        self.engine.set_residual(self.fatigue.residual)
+        return report
+
     # -- step 1: decide
     def _decide(self, item: Item, cfg: RuntimeConfig) -> Job | None:
         """The job of the cycle's newest input, or None when it was answered (or a duplicate)."""
@@ -426,6 +442,7 @@ class CycleWorker:
                 cyc.force = self._analyse(cyc, force, size, cfg)
             elif force_text == "" and self.wrenches is not None and not cyc.ok:
                 force_text = self._no_force_text()
+            report = self._fatigue(stamp, cyc)
             if cyc.ok:
                 with self._lock:  # before the answer: a client reacting to it sees this posture
                     self.latest = (stamp, cyc, frame)
@@ -442,6 +459,7 @@ class CycleWorker:
                 note=job.decision.reason,
                 force=out.force,
                 force_text=force_text,
+                fatigue=report,
             )
             w_m = time.time_ns()
             self.out.capacity.publish(cap)

@@ -90,6 +90,10 @@ class WFSNode(Node):
         free_engine = None  # the polytope without GH constraints: computed by the worker, logged by rerun
         if self.rerun is not None and v["rerun_unconstrained"]:
             free_engine = CapacityEngine(self.model, cfg.options.with_(constraints="none"), warm=cfg.warm)
+        scales = startup.subject_scales(v, self.model)
+        for eng in (self.engine, free_engine):
+            if eng is not None and scales is not None:
+                eng.set_strength(scales)
 
         self.stats = NodeStats(window_s=5.0)
         # JIT and one cold cycle before any endpoint exists: the first answer is a normal cycle

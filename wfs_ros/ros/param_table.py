@@ -165,6 +165,20 @@ PARAMETERS: tuple[Param, ...] = (
         "capacity directions in the output frame (base_frame if set, else the thorax frame), flat list "
         "with 3 numbers per direction (normalised)",
     ),
+    Param(
+        "fatigue",
+        False,
+        "muscle fatigue (3CC-r model per muscle, driven by the minimum-effort tensions of the measured hand "
+        "force, recovering at rest; time from the input stamps): named_capacities and capacities are then the "
+        "fatigued ones and fresh_named_capacities the fresh ones",
+    ),
+    Param(
+        "subject_profile",
+        "",
+        "subject strength profile (YAML of 'wfs calibrate', top-level strength_scale) scaling the muscle "
+        "forces; '' = the model's own",
+        read_only=True,
+    ),
     # -- input
     Param(
         "joint_map",
@@ -321,6 +335,7 @@ class RuntimeConfig:
     pose_timeout_s: float = POSE_TIMEOUT_S
     thorax_frame_id: str = ""
     wrench_tolerance_s: float = WRENCH_TOLERANCE_S
+    fatigue: bool = False
 
     @property
     def jrf_direction(self) -> np.ndarray:
@@ -380,6 +395,7 @@ def build_runtime_config(v: dict, node_name: str = "/wfs_node") -> RuntimeConfig
         pose_timeout_s=float(v.get("pose_timeout", POSE_TIMEOUT_S)),
         thorax_frame_id=thorax_id,
         wrench_tolerance_s=float(v["hand_wrench_tolerance"]),
+        fatigue=bool(v.get("fatigue", False)),
     )
 
 

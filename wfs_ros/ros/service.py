@@ -44,7 +44,7 @@ def answer_max_force(request, response, latest, cfg):
             response.message = f"constraints must be '' or one of {list(CONSTRAINT_MODES)}, got {mode!r}"
             return response
         opts = cfg.options.with_(constraints=mode)
-        lp = build_lp(cyc.state, opts)
+        lp = build_lp(cyc.state, opts, bounds=(cyc.lp.lb, cyc.lp.ub))  # the subject's, fatigued
         lam, t = ray_lp(lp, frame.to_model(u), None, backend=make_backend(opts.lp))
         if t is None or not math.isfinite(lam):
             empty = Status.GH_INFEASIBLE if mode != "none" else Status.INFEASIBLE

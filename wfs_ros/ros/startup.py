@@ -72,3 +72,22 @@ def warm_up(engines, model, model_name: str, cfg: param_table.RuntimeConfig, log
             logger.warning(f"warm-up cycle failed: {type(exc).__name__}: {exc}")
         eng.reset()
     return time.perf_counter() - t0
+
+
+def subject_scales(v: dict, model) -> np.ndarray | None:
+    """Each muscle's strength scale from the parameter ``subject_profile`` (None when it is '');
+    :class:`StartupError` if the profile cannot be read or applied."""
+    path = str(v.get("subject_profile") or "").strip()
+    if not path:
+        return None
+    import yaml
+
+    from ..core.calibration import profile_scales
+    from ..core.fatigue import model_muscle_groups
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            profile = yaml.safe_load(f)
+        return profile_scales(profile, model_muscle_groups(model))
+    except Exception as exc:
+        raise StartupError(f"parameter 'subject_profile' {path!r}: {type(exc).__name__}: {exc}") from exc

@@ -1,0 +1,125 @@
+"""The node's cycles with the parameter ``fatigue``, in-process (no DDS): a held hand force tires
+the muscles, the answers carry the fatigued capacities, the fresh ones, the most fatigued group and
+the endurance time; fatigue off leaves those fields empty."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.helpers.synthetic_arm import SyntheticArm
+
+pytest.importorskip("rclpy")
+try:
+    from wfs_msgs.msg import WrenchCapacity  # noqa: F401 - only checks that the messages are built
+except ModuleNotFoundError:
+    pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
+
+from sensor_msgs.msg import JointState
+
+from wfs_ros.conventions import COORDINATES
+from wfs_ros.core.engine import CapacityEngine
+from wfs_ros.core.fatigue import GROUPS
+from wfs_ros.ros.cycle import CycleWorker, Item, Outputs
+from wfs_ros.ros.inputs import InputPipeline
+from wfs_ros.ros.joints import JointMapper
+from wfs_ros.ros.param_table import PARAMETERS, build_runtime_config
+from wfs_ros.ros.stamps import StampGate
+from wfs_ros.ros.stats import NodeStats
+from wfs_ros.ros.wrench import WrenchBuffer
+
+S = 1_000_000_000
+Q = np.full(7, 0.1)
+
+
+class _Pub:
+    def __init__(self):
+        self.msgs: list = []
+
+    def publish(self, m):
+        self.msgs.append(m)
+
+    def get_subscription_count(self):
+        return 0
+
+
+class _Log:
+    def __getattr__(self, name):
+        return lambda *a, **k: None
+
+
+def _worker(fatigue: bool):
+    arm = SyntheticArm(seed=1)
+    v = {p.name: p.default for p in PARAMETERS}
+    v.update(fatigue=fatigue, constraints="none", tol=5.0, hand_wrench_tolerance=0.5)
+    cfg = build_runtime_config(v)
+    eng = CapacityEngine(arm, cfg.options, directions=cfg.directions, warm=cfg.warm)
+    out = Outputs(_Pub(), _Pub(), _Pub(), _Pub())
+    inputs = InputPipeline(JointMapper(arm.ranges), StampGate(future_tolerance_s=1e9))
+    wrenches = WrenchBuffer("")
+    w = CycleWorker(eng, inputs, NodeStats(window_s=5.0), out, cfg, _Log(), "synthetic", wrenches=wrenches)
+    return w, out.capacity.msgs, wrenches, cfg, eng
+
+
+def _run(w, wrenches, cfg, force, cycles, start_s=100, step_s=4):
+    """``cycles`` joint states ``step_s`` apart (under the fatigue's largest step, 5 s), each
+    with a matched hand wrench ``force`` (None: none, rest)."""
+    for k in range(cycles):
+        sec = start_s + step_s * k
+        if force is not None:
+            wrenches.put(sec * S, cfg.thorax_frame_id, force, sec * S)
+        js = JointState(name=list(COORDINATES), position=Q.tolist())
+        js.header.stamp.sec, js.header.stamp.nanosec = sec, 0
+        w.put(Item(js, time.monotonic(), sec * S))
+        w.run_pending()
+
+
+def test_fatigue_on_held_force_fatigues_and_reports():
+    w, msgs, wrenches, cfg, eng = _worker(True)
+    c0 = eng.capacities(Q).named["front"]
+    eng.reset()
+    F = [0.5 * c0, 0.0, 0.0]
+    _run(w, wrenches, cfg, F, 12)  # 44 s
+    assert len(msgs) == 12
+    assert all(m.status == 0 for m in msgs), [m.status_text for m in msgs]
+    last = msgs[-1]
+    names = list(last.named_directions)
+    fresh = dict(zip(names, last.fresh_named_capacities))
+    tired = dict(zip(names, last.named_capacities))
+    assert len(last.fresh_named_capacities) == len(names) == 6
+    assert fresh["front"] == pytest.approx(c0, rel=1e-6)
+    assert tired["front"] < 0.97 * fresh["front"]
+    fronts = [dict(zip(names, m.named_capacities))["front"] for m in msgs[2:]]
+    assert all(b <= a + 1e-6 for a, b in zip(fronts, fronts[1:]))  # only tiring while the force is held
+    assert last.most_fatigued_group in GROUPS
+    assert 0 < last.most_fatigued_residual < 1
+    assert not math.isnan(last.endurance_time) and last.endurance_time > 0
+    assert last.utilization == pytest.approx(0.5 * c0 / tired["front"], rel=0.02)  # against the fatigued capacity
+    # rest (no wrench): recovery; fatigue off: fresh again, the fields empty
+    tired_residual = last.most_fatigued_residual
+    _run(w, wrenches, cfg, None, 15, start_s=148)  # 56 s rest
+    assert len(msgs) == 27 and msgs[-1].status == 0
+    assert msgs[-1].most_fatigued_residual > tired_residual
+    assert msgs[-1].endurance_time == math.inf
+    print(
+        f"front {fresh['front']:.1f} N fresh, {tired['front']:.1f} N after 44 s at 50 %; residual "
+        f"{tired_residual:.3f} -> {msgs[-1].most_fatigued_residual:.3f} after 56 s rest; "
+        f"endurance {last.endurance_time:.1f} s"
+    )
+
+
+def test_fatigue_off_leaves_the_fields_empty():
+    w, msgs, wrenches, cfg, eng = _worker(False)
+    c0 = eng.capacities(Q).named["front"]
+    eng.reset()
+    _run(w, wrenches, cfg, [0.5 * c0, 0.0, 0.0], 3)
+    last = msgs[-1]
+    assert last.status == 0
+    assert len(last.fresh_named_capacities) == 0
+    assert last.most_fatigued_group == ""
+    assert math.isnan(last.endurance_time) and math.isnan(last.most_fatigued_residual)
+    assert dict(zip(last.named_directions, last.named_capacities))["front"] == pytest.approx(c0, rel=1e-6)
