@@ -39,6 +39,8 @@ from .problem import WFSOptions, build_lp
 MIN_PUSHES = 3
 COLLINEAR_DEG = 5.0
 MIN_FORCE_N = 1.0
+#: the strength scales the fit searches (people differ about threefold: Holzbaur et al. 2007)
+MIN_SCALE, MAX_SCALE = 0.1, 10.0
 
 
 class CalibrationError(ValueError):
@@ -149,7 +151,7 @@ def calibrate(
     *,
     min_sensitivity: float = 0.25,
     max_condition: float = 20.0,
-    iterations: int = 8,
+    iterations: int = 30,
 ) -> Calibration:
     """Fit the strength scale(s) of ``states`` (the push postures' :class:`ArmState`) to the
     measured maximal ``forces`` ((n, 3) N, model world frame).  ``groups``: each muscle's group
@@ -169,10 +171,12 @@ def calibrate(
             f"({np.round(c1[bad], 3).tolist()} N); check the posture, the frame and the sign of the force "
             "(the force the hand applies)"
         )
-    # mean_i log(m_i / c_i(s)) = 0 by the secant method in log s, from the linear guess
+    # g(x) = mean_i log(m_i / c_i(e^x)) = 0, g decreasing: the secant method in x = log s from the
+    # linear guess, kept inside a bracket that shrinks with every sign seen (bisection when it leaves)
+    lo, hi = math.log(MIN_SCALE), math.log(MAX_SCALE)
     x0, g0 = 0.0, float(np.mean(np.log(meas / c1)))
-    x = x0 + g0
-    c = c1
+    lo, hi = (x0, hi) if g0 > 0 else (lo, x0)
+    x = min(max(x0 + g0, lo), hi)
     for _ in range(iterations):
         c = pushes.capacities(np.full(m, math.exp(x)))
         if not np.all(np.isfinite(c) & (c > 0)):
@@ -180,7 +184,10 @@ def calibrate(
         g = float(np.mean(np.log(meas / c)))
         if abs(g) < 1e-6 or g == g0:
             break
-        x, x0, g0 = x - g * (x - x0) / (g - g0), x, g
+        lo, hi = (max(lo, x), hi) if g > 0 else (lo, min(hi, x))
+        nxt = x - g * (x - x0) / (g - g0)
+        x0, g0 = x, g
+        x = nxt if lo < nxt < hi else 0.5 * (lo + hi)
     s = math.exp(x)
     c = pushes.capacities(np.full(m, s))
     h = 0.02

@@ -191,8 +191,8 @@ class CapacityEngine:
                 self._lines.reset()
                 self.reset()
             return
-        rc = np.asarray(residual, dtype=float).reshape(-1)
-        if not np.all(np.isfinite(rc)) or np.any(rc < 0) or np.any(rc > 1):
+        rc = np.array(residual, dtype=float).reshape(-1)  # a copy
+        if not (np.all(rc >= 0.0) and np.all(rc <= 1.0)):  # NaN fails both
             raise ValueError("residual capacities must be finite and in [0, 1]")
         old = self._residual
         if old is None or old.shape != rc.shape or float(np.max(np.abs(rc - old))) > max_step:
@@ -200,7 +200,7 @@ class CapacityEngine:
             self.reset()
         if self._fresh_lines is None:
             self._fresh_lines = CapacityLPs(self._options.lp, tol=self._options.tol)
-        self._residual = rc.copy()
+        self._residual = rc
 
     def bounds(self, state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(t_min, t_max, t_max_fresh)`` (N) of ``state`` for this subject and fatigue state."""

@@ -244,11 +244,13 @@ class MuscleFatigue:
 def target_loads(tensions: np.ndarray, t_min: np.ndarray, t_max_fresh: np.ndarray) -> np.ndarray:
     """(m,) the active part of ``tensions`` as a fraction of the fresh maximal active force
     ``t_max_fresh - t_min`` (0 where a muscle has none), clipped to [0, 1]."""
-    span = np.asarray(t_max_fresh, float) - np.asarray(t_min, float)
-    act = np.asarray(tensions, float) - t_min
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.where(span > 1e-9, act / span, 0.0)
-    return np.clip(np.nan_to_num(a, nan=0.0), 0.0, 1.0)
+    lb = np.asarray(t_min, float)
+    span = np.asarray(t_max_fresh, float) - lb
+    ok = span > 1e-9
+    a = (np.asarray(tensions, float) - lb) / np.where(ok, span, 1.0)
+    a *= ok
+    a[np.isnan(a)] = 0.0
+    return np.clip(a, 0.0, 1.0, out=a)
 
 
 def group_residuals(residual: np.ndarray, groups: Sequence[str], weights: np.ndarray | None = None) -> dict[str, float]:
@@ -308,6 +310,8 @@ class FatigueTracker:
     ):
         self.groups = tuple(groups)
         self.model = MuscleFatigue.for_groups(self.groups, params, **kw)
+        self._names = list(dict.fromkeys(self.groups))
+        self._index = np.array([self._names.index(g) for g in self.groups])
         self.rate_time_s = float(rate_time_s)
         self.same_rad = float(same_rad)
         self._prev: tuple[int, np.ndarray, np.ndarray, float] | None = None  # stamp, q, unit force, capacity
@@ -335,8 +339,11 @@ class FatigueTracker:
         """Advance to the cycle's stamp under its loads; the report of the new state."""
         load = self.loads(cyc) if cyc is not None else None
         kind = self.model.step(stamp_ns, load)
-        weights = None if cyc is None or cyc.fresh_ub is None else cyc.fresh_ub - cyc.lp.lb
-        g = group_residuals(self.model.residual, self.groups, weights)
+        rc = self.model.residual
+        w = np.ones(len(rc)) if cyc is None or cyc.fresh_ub is None else np.maximum(cyc.fresh_ub - cyc.lp.lb, 1e-9)
+        k = len(self._names)
+        gr = np.bincount(self._index, w * rc, k) / np.bincount(self._index, w, k)  # group_residuals, vectorised
+        g = dict(zip(self._names, gr.tolist()))
         worst = min(g, key=lambda k: g[k])
         hold = math.inf if load is None else self._endurance(int(stamp_ns), cyc)
         if load is None:
