@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WrenchFeasibleSet.msg"
   "msg/WrenchCapacity.msg"
   "srv/MaxForce.srv"
+  "srv/ResetFatigue.srv"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )
 

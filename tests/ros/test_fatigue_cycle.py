@@ -123,3 +123,38 @@ def test_fatigue_off_leaves_the_fields_empty():
     assert last.most_fatigued_group == ""
     assert math.isnan(last.endurance_time) and math.isnan(last.most_fatigued_residual)
     assert dict(zip(last.named_directions, last.named_capacities))["front"] == pytest.approx(c0, rel=1e-6)
+
+
+def test_subject_profile_parameter(tmp_path):
+    from wfs_ros.core.fatigue import model_muscle_groups
+    from wfs_ros.ros.param_table import StartupError
+    from wfs_ros.ros.startup import subject_scales
+
+    arm = SyntheticArm(seed=1)
+    assert subject_scales({"subject_profile": ""}, arm) is None
+    good = tmp_path / "p.yaml"
+    good.write_text("strength_scale: 1.2\ngroup_scales: {elbow: 0.9}\n")
+    sc = subject_scales({"subject_profile": str(good)}, arm)
+    groups = model_muscle_groups(arm)
+    assert sc.tolist() == [0.9 if g == "elbow" else 1.2 for g in groups]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scale: 1.2\n")
+    with pytest.raises(StartupError, match="strength_scale"):
+        subject_scales({"subject_profile": str(bad)}, arm)
+    with pytest.raises(StartupError, match="subject_profile"):
+        subject_scales({"subject_profile": str(tmp_path / "missing.yaml")}, arm)
+
+
+def test_reset_fatigue_restarts_fresh():
+    w, msgs, wrenches, cfg, eng = _worker(True)
+    c0 = eng.capacities(Q).named["front"]
+    eng.reset()
+    _run(w, wrenches, cfg, [0.5 * c0, 0.0, 0.0], 8)
+    assert msgs[-1].most_fatigued_residual < 0.99
+    assert w.reset_fatigue()
+    _run(w, wrenches, cfg, None, 2, start_s=200)
+    assert msgs[-1].status == 0
+    assert msgs[-1].most_fatigued_residual == 1.0
+    assert dict(zip(msgs[-1].named_directions, msgs[-1].named_capacities))["front"] == pytest.approx(c0, rel=1e-6)
+    off, _, _, _, _ = _worker(False)
+    assert not off.reset_fatigue()

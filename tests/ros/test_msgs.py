@@ -150,6 +150,10 @@ def make_capacity(WrenchCapacity):
     m.gh_compression_at_force = 95.0
     m.max_activation = 0.083
     m.force_status_text = "ok"
+    m.fresh_named_capacities = [230.0, 190.0, 101.0, 66.0, 161.0, 128.0]
+    m.most_fatigued_group = "shoulder"
+    m.most_fatigued_residual = 0.83
+    m.endurance_time = 42.5
     return m
 
 
@@ -335,6 +339,10 @@ EXPECTED_CAPACITY_FIELDS = {
     "gh_compression_at_force": "double",
     "max_activation": "double",
     "force_status_text": "string",
+    "fresh_named_capacities": "sequence<double>",
+    "most_fatigued_group": "string",
+    "most_fatigued_residual": "double",
+    "endurance_time": "double",
 }
 EXPECTED_STATUS = {
     "STATUS_OK": 0,
@@ -435,7 +443,7 @@ def test_capacity_serialized_size(msgs):
         return len(serialize_message(m))
 
     base = size(0)
-    assert base < 500, base
+    assert base < 520, base  # 500 with the (empty) fatigue fields
     for n in (1, 100, 500, 1000):
         assert size(n) - base == 32 * n
     assert size(500) < 17_000  # a typical real-motion polytope (~500 faces): ~16 KB

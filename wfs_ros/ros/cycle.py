@@ -194,6 +194,7 @@ class CycleWorker:
         self._template_cfg: RuntimeConfig | None = None
         self._template: tuple = ()
         self.fatigue: FatigueTracker | None = None  # on with the parameter fatigue
+        self._fatigue_reset = False  # asked by reset_fatigue(), done before the next cycle
 
     # -- configuration and state shared with the callbacks
     @property
@@ -205,6 +206,14 @@ class CycleWorker:
         """Applied before the next cycle."""
         with self._lock:
             self._config = cfg
+
+    def reset_fatigue(self) -> bool:
+        """Fresh muscles from the next cycle on (any thread); False when fatigue is off."""
+        with self._lock:
+            if not self._config.fatigue:
+                return False
+            self._fatigue_reset = True
+            return True
 
     def snapshot(self):
         """``(latest, config)`` for the service."""
@@ -286,11 +295,16 @@ class CycleWorker:
         if self.free_engine is not None:
             self.free_engine.configure(cfg.options.with_(constraints="none"), warm=cfg.warm)
         self.inputs.configure(cfg.out_of_range, cfg.future_tolerance_s)
+        with self._lock:
+            reset, self._fatigue_reset = self._fatigue_reset, False
         if cfg.fatigue and self.fatigue is None:
             self.fatigue = FatigueTracker(model_muscle_groups(self.engine.model))
         elif not cfg.fatigue and self.fatigue is not None:
             self.fatigue = None
             self.engine.set_residual(None)
+        elif reset and self.fatigue is not None:
+            self.fatigue.reset()
+            self.engine.set_residual(self.fatigue.residual)
 
     def _preempt(self) -> bool:
         """Whether a newer input is due (stage 2 then gives way)."""

@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from wfs_msgs.srv import MaxForce
+from wfs_msgs.srv import MaxForce, ResetFatigue
 
 from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import Status
@@ -135,6 +135,7 @@ class WFSNode(Node):
         if self.wrenches is not None:
             self.sub_wrench = endpoints.create_best_effort_input(self, WrenchStamped, wrench_topic, self._on_wrench)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
+        self.srv_fatigue = self.create_service(ResetFatigue, "~/reset_fatigue", self._on_reset_fatigue)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         o, q = cfg.options, endpoints.qos_text
@@ -216,6 +217,11 @@ class WFSNode(Node):
         response = answer_max_force(request, response, latest, cfg)
         if not response.success and response.status == Status.SOLVER_FAILURE.code:
             self.get_logger().error(f"max_force: {response.message}")
+        return response
+
+    def _on_reset_fatigue(self, request, response):
+        response.success = self.worker.reset_fatigue()
+        response.message = "fresh from the next cycle" if response.success else "fatigue is off"
         return response
 
     def _on_diagnostics(self) -> None:
