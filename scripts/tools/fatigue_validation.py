@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from tests.unit.test_calibration import DIRECTIONS, POSTURES_DEG  # noqa: E402
-from wfs_ros.core.calibration import CalibrationError, _Pushes, calibrate  # noqa: E402
+from wfs_ros.core.calibration import CalibrationError, PushCapacities, calibrate  # noqa: E402
 from wfs_ros.core.fatigue import PARAMETERS, MuscleFatigue, endurance_time  # noqa: E402
 from wfs_ros.core.problem import WFSOptions  # noqa: E402
 from wfs_ros.models import load_model  # noqa: E402
@@ -70,7 +70,7 @@ def calibration(trials: int, scale: float, sigma: float) -> dict:
     out = {}
     for constraints in ("disloc", "disloc+comp"):
         opts = WFSOptions(constraints=constraints)
-        c = _Pushes(states, DIRECTIONS, opts).capacities(np.full(m, scale))
+        c = PushCapacities(states, DIRECTIONS, opts).capacities(np.full(m, scale))
         errs, ses, refused = [], [], 0
         for seed in range(trials):
             rng = np.random.default_rng(seed)

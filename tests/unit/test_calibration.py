@@ -12,7 +12,7 @@ import yaml
 
 from tests.helpers.synthetic_arm import SyntheticArm
 from wfs_ros.apps.cli import PUSH_COLUMNS, main
-from wfs_ros.core.calibration import CalibrationError, _Pushes, calibrate, check_pushes, profile_scales
+from wfs_ros.core.calibration import CalibrationError, PushCapacities, calibrate, check_pushes, profile_scales
 from wfs_ros.core.fatigue import model_muscle_groups, muscle_groups
 from wfs_ros.core.problem import WFSOptions
 
@@ -29,7 +29,7 @@ def _subject(model, scale: float, options: WFSOptions, noise: float, seed: int):
     every muscle scaled by ``scale``, measured with relative Gaussian noise ``noise``."""
     states = [model.state(np.radians(q)) for q in POSTURES_DEG]
     m = len(states[0].t_max)
-    c = _Pushes(states, DIRECTIONS, options).capacities(np.full(m, scale))
+    c = PushCapacities(states, DIRECTIONS, options).capacities(np.full(m, scale))
     rng = np.random.default_rng(seed)
     return states, (c * (1 + noise * rng.standard_normal(len(c))))[:, None] * DIRECTIONS
 
@@ -66,7 +66,7 @@ def test_exact_scale_and_groups_without_noise(arm):
     U = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
     groups = muscle_groups(states[0].L)
     m = len(groups)
-    c = _Pushes(states, U, opts).capacities(np.full(m, 1.25))
+    c = PushCapacities(states, U, opts).capacities(np.full(m, 1.25))
     cal = calibrate(states, c[:, None] * U, opts, groups)
     assert cal.strength_scale == pytest.approx(1.25, rel=1e-6)
     assert cal.nonlinearity < 1e-6

@@ -124,8 +124,9 @@ def check_pushes(forces: np.ndarray) -> np.ndarray:
     return U
 
 
-class _Pushes:
-    """The capacities along the pushes for per-muscle scales (warm LPs, one key per push)."""
+class PushCapacities:
+    """The model's capacities along the pushes (posture states and unit directions) for given
+    per-muscle strength scales (warm LPs, one key per push)."""
 
     def __init__(self, states, U: np.ndarray, options: WFSOptions):
         self.states, self.U, self.options = list(states), U, options
@@ -162,7 +163,7 @@ def calibrate(
         raise CalibrationError(f"{len(states)} postures for {len(U)} forces")
     meas = np.linalg.norm(np.asarray(forces, float), axis=1)
     m = len(states[0].t_max)
-    pushes = _Pushes(states, U, opts)
+    pushes = PushCapacities(states, U, opts)
     c1 = pushes.capacities(np.ones(m))
     bad = np.flatnonzero(~(np.isfinite(c1) & (c1 > MIN_FORCE_N)))
     if bad.size:
@@ -215,7 +216,7 @@ def calibrate(
     return out
 
 
-def _fit_groups(out: Calibration, pushes: _Pushes, meas, c, groups, min_sens, max_cond) -> None:
+def _fit_groups(out: Calibration, pushes: PushCapacities, meas, c, groups, min_sens, max_cond) -> None:
     names = list(dict.fromkeys(groups))
     g = np.asarray(groups)
     s = out.strength_scale
