@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from wfs_msgs.srv import MaxForce
+from wfs_msgs.srv import MaxForce, ResetFatigue
 
 from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import Status
@@ -90,6 +90,10 @@ class WFSNode(Node):
         free_engine = None  # the polytope without GH constraints: computed by the worker, logged by rerun
         if self.rerun is not None and v["rerun_unconstrained"]:
             free_engine = CapacityEngine(self.model, cfg.options.with_(constraints="none"), warm=cfg.warm)
+        scales = startup.subject_scales(v, self.model)
+        for eng in (self.engine, free_engine):
+            if eng is not None and scales is not None:
+                eng.set_strength(scales)
 
         self.stats = NodeStats(window_s=5.0)
         # JIT and one cold cycle before any endpoint exists: the first answer is a normal cycle
@@ -131,6 +135,7 @@ class WFSNode(Node):
         if self.wrenches is not None:
             self.sub_wrench = endpoints.create_best_effort_input(self, WrenchStamped, wrench_topic, self._on_wrench)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
+        self.srv_fatigue = self.create_service(ResetFatigue, "~/reset_fatigue", self._on_reset_fatigue)
         self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         o, q = cfg.options, endpoints.qos_text
@@ -212,6 +217,11 @@ class WFSNode(Node):
         response = answer_max_force(request, response, latest, cfg)
         if not response.success and response.status == Status.SOLVER_FAILURE.code:
             self.get_logger().error(f"max_force: {response.message}")
+        return response
+
+    def _on_reset_fatigue(self, request, response):
+        response.success = self.worker.reset_fatigue()
+        response.message = "fresh from the next cycle" if response.success else "fatigue is off"
         return response
 
     def _on_diagnostics(self) -> None:
