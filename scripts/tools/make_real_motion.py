@@ -23,7 +23,7 @@ Pipeline (right arm):
    from the hand bone's rotation applied to the model's neutral-wrist hand geometry (the
    skeleton's bind pose is taken as the neutral wrist);
 3. the seven MyoArm coordinates that reproduce those directions with the embedded MyoArm
-   model (``load_model('myoarm')``, points of ``state(q)``): per frame a bounded
+   model (its arm chain, :class:`wfs_ros.pose.kinematics.ArmKinematics`): per frame a bounded
    Gauss-Newton fit of the direction residuals, seeded with the analytic humerothoracic
    Y-X-Y angles (plane of elevation, elevation) of the frame and the previous frame's other
    coordinates, with a small pull towards that seed; below 25 deg elevation the seeded plane
@@ -55,12 +55,11 @@ import numpy as np
 
 from wfs_ros.bags import BUNDLED_RECORDING
 from wfs_ros.models.base import R_WORLD_FROM_OSIM
+from wfs_ros.pose.kinematics import DIRECTIONS, ArmKinematics
+from wfs_ros.pose.solve import analytic_shoulder, continuity_weights, shoulder_seed
 
 DEFAULT_OUTPUT = BUNDLED_RECORDING.parent / "real_motion"
 RATE_HZ = 100.0
-#: plane of elevation: held below HOLD_BELOW elevation, taken from the data above FREE_ABOVE
-HOLD_BELOW = np.radians(10.0)
-FREE_ABOVE = np.radians(25.0)
 TRANSITION_S = 0.5
 LOWPASS_HZ = 10.0
 STAMP0_NS = 1_700_000_000 * 1_000_000_000  # fixed start stamp: the bag is reproducible
@@ -403,40 +402,25 @@ def source_directions(bvh: Bvh, skel: Skeleton, neutral: dict[str, np.ndarray]) 
 
 # --------------------------------------------------------------------------- model fit
 
-DIRS = ("upper_arm", "forearm", "hand", "knuckles")
+DIRS = DIRECTIONS
 
 
 class ModelDirections:
-    """The same four unit directions from the embedded MyoArm model (three hand points)."""
+    """The four unit directions of the model at q, stacked (12,): the library's arm chain
+    (:class:`wfs_ros.pose.kinematics.ArmKinematics` of the embedded MyoArm, checked against the
+    model's own points when built)."""
 
     def __init__(self) -> None:
         from wfs_ros.models import load_model
 
-        self.m3 = load_model("myoarm")  # hand point: 3rd MCP
-        self.m2 = load_model("myoarm", hand_point="2proxph_r")
-        self.m5 = load_model("myoarm", hand_point="5proxph_r")
-        self.lo = self.m3.ranges[:, 0].copy()
-        self.hi = self.m3.ranges[:, 1].copy()
-        d = self(np.zeros(7)).reshape(4, 3)
+        self.kin = ArmKinematics.from_myoarm(load_model("myoarm"))
+        self.lo = self.kin.ranges[:, 0].copy()
+        self.hi = self.kin.ranges[:, 1].copy()
         #: directions at the neutral posture (arm down, elbow straight, neutral forearm/wrist)
-        self.neutral = dict(zip(DIRS, d))
+        self.neutral = dict(zip(DIRS, self.kin.directions(np.zeros(7))))
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
-        s = self.m3.state(q)
-        k = s.skeleton
-        mcp2 = self.m2.state(q).hand
-        mcp5 = self.m5.state(q).hand
-        d = [k["elbow"] - k["gh"], k["wrist"] - k["elbow"], s.hand - k["wrist"], mcp2 - mcp5]
-        return np.concatenate([v / np.linalg.norm(v) for v in d])
-
-
-def analytic_shoulder(u: np.ndarray) -> tuple[float, float]:
-    """Humerothoracic plane of elevation and elevation (Y-X-Y) of the upper-arm direction
-    ``u`` (REP-103 thorax axes): elevation = angle from straight down, plane of elevation = 0
-    for abduction to the side, +90 deg for forward flexion."""
-    elev = float(np.arccos(np.clip(-u[2], -1.0, 1.0)))
-    plane = float(np.arctan2(u[0], -u[1]))
-    return plane, elev
+        return self.kin.directions(q).reshape(-1)
 
 
 @dataclass
@@ -506,20 +490,10 @@ def fit_trial(model: ModelDirections, src: dict[str, np.ndarray], q_start: np.nd
         if i == 0:
             q, over, f = best[1], best[2], best[3]
         else:
-            # seed: plane of elevation and elevation from the analytic Y-X-Y angles of this
-            # frame, blended towards the previous frame's plane as the elevation goes to zero
-            # (where the plane is undefined); shoulder_rot moves with elv_angle so that the
-            # humerus' axial orientation (shoulder_rot - elv_angle) is kept
-            plane, elev = analytic_shoulder(src["upper_arm"][i])
-            seed = q_prev.copy()
-            wgt = float(np.clip((elev - HOLD_BELOW) / (FREE_ABOVE - HOLD_BELOW), 0.0, 1.0))
-            d_plane = wgt * float(np.angle(np.exp(1j * (plane - q_prev[0]))))
-            seed[0] = q_prev[0] + d_plane
-            seed[1] = elev
-            seed[2] = q_prev[2] + d_plane
-            seed = np.clip(seed, lo, hi)
-            w = np.full(7, 0.02)
-            w[0] = 0.02 + 2.0 * (1.0 - wgt)
+            # seed: the library's (wfs_ros.pose.solve.shoulder_seed): the analytic Y-X-Y shoulder
+            # angles of this frame, the plane of elevation held towards zero elevation
+            seed, wgt = shoulder_seed(q_prev, src["upper_arm"][i], lo, hi)
+            w = continuity_weights(wgt)
             q, over, f = solve(seed.copy(), target[i], seed, w, 3)
             if np.linalg.norm(f[:3] - target[i, :3]) > 0.1:  # upper arm lost: restart from several seeds
                 restarts += 1
