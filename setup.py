@@ -49,6 +49,7 @@ setup(
             "wfs_play = wfs_ros.apps.playback.player:main",
             "wfs_demo = wfs_ros.apps.demo:main",
             "wfs_assist = wfs_ros.apps.assist:main",
+            "wfs_arm_pose = wfs_ros.ros.arm_pose:main",
         ],
     },
 )

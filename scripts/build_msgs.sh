@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
-# Build the ROS 2 interface package msg_schemas/ (wfs_msgs) with only the pip-installed ROS 2
-# Jazzy wheels of a venv, and install it into that venv's prefix:
+# Build the ROS 2 interface packages msg_schemas/tf2_msgs (tf2_msgs/TFMessage, which no pip wheel
+# provides; skipped when the venv already has a tf2_msgs that is not this build) and msg_schemas/
+# (wfs_msgs) with only the pip-installed ROS 2 Jazzy wheels of a venv, and install them into that
+# venv's prefix:
 #   <venv>/share/wfs_msgs, <venv>/lib/libwfs_msgs__*.so, <venv>/include/wfs_msgs,
 #   <venv>/lib/pythonX.Y/site-packages/wfs_msgs   (import wfs_msgs.msg / wfs_msgs.srv)
-# so that AMENT_PREFIX_PATH=<venv> finds it.
+# and the same for tf2_msgs, so that AMENT_PREFIX_PATH=<venv> finds them.
 #
 # usage: scripts/build_msgs.sh VENV_DIR [BUILD_DIR]
-#   BUILD_DIR defaults to <repo>/build/wfs_msgs.  Re-running is incremental (a no-op when nothing
-#   changed).  Needs a C/C++ compiler and the Python headers (Python.h) of the venv's interpreter.
+#   BUILD_DIR (of wfs_msgs) defaults to <repo>/build/wfs_msgs; tf2_msgs builds beside it, in
+#   BUILD_DIR/../tf2_msgs.  Re-running is incremental (a no-op when nothing changed).  Needs a C/C++ compiler and the Python headers (Python.h) of the venv's interpreter.
 #   env: WFS_MSGS_CLEAN=1 wipes BUILD_DIR first.
 set -euo pipefail
 
@@ -77,44 +79,58 @@ if [ "${WFS_MSGS_CLEAN:-0}" = 1 ]; then
   rm -rf "$BUILD"; mkdir -p "$BUILD"
 fi
 
-need_configure=1
-if [ -f "$BUILD/build.ninja" ] && [ -f "$BUILD/CMakeCache.txt" ] &&
-   grep -qxF "CMAKE_INSTALL_PREFIX:PATH=$VENV" "$BUILD/CMakeCache.txt" &&
-   grep -qxF "CMAKE_HOME_DIRECTORY:INTERNAL=$SRC" "$BUILD/CMakeCache.txt"; then
-  need_configure=0
-elif [ -f "$BUILD/CMakeCache.txt" ]; then
-  log "build dir $BUILD is incomplete or was configured for another venv/source: starting it afresh"
-  rm -rf "$BUILD"; mkdir -p "$BUILD"
-fi
+# build_pkg SRC BUILD: configure (only when needed), build and install one interface package
+build_pkg() {
+  local src="$1" build="$2" name need_configure=1 t0 n_new
+  name="$(basename "$build")"
+  mkdir -p "$build"
+  if [ -f "$build/build.ninja" ] && [ -f "$build/CMakeCache.txt" ] &&
+     grep -qxF "CMAKE_INSTALL_PREFIX:PATH=$VENV" "$build/CMakeCache.txt" &&
+     grep -qxF "CMAKE_HOME_DIRECTORY:INTERNAL=$src" "$build/CMakeCache.txt"; then
+    need_configure=0
+  elif [ -f "$build/CMakeCache.txt" ]; then
+    log "build dir $build is incomplete or was configured for another venv/source: starting it afresh"
+    rm -rf "$build"; mkdir -p "$build"
+  fi
 
-t0=$(date +%s)
-if [ "$need_configure" = 1 ]; then
-  log "configuring $SRC -> $BUILD (install prefix $VENV)"
-  "$CMAKE" -S "$SRC" -B "$BUILD" -G Ninja \
-    -DCMAKE_MAKE_PROGRAM="$NINJA" \
-    -DCMAKE_BUILD_TYPE=Release \
-    -DCMAKE_INSTALL_PREFIX="$VENV" \
-    -DCMAKE_PREFIX_PATH="$VENV" \
-    -DBUILD_TESTING=OFF \
-    -DPython3_EXECUTABLE="$PY" \
-    -DPython3_FIND_VIRTUALENV=ONLY \
-    -DPython3_INCLUDE_DIR="$PY_INC" \
-    -DPython3_NumPy_INCLUDE_DIR="$NP_INC" \
-    -DPYTHON_INSTALL_DIR="${PY_SITE#"$VENV"/}" \
-    -DPYTHON_EXECUTABLE="$PY" \
-    > "$BUILD/configure.log" 2>&1 || { tail -n 40 "$BUILD/configure.log" >&2; die "cmake configure failed (full log: $BUILD/configure.log)"; }
-fi
+  t0=$(date +%s)
+  if [ "$need_configure" = 1 ]; then
+    log "configuring $src -> $build (install prefix $VENV)"
+    "$CMAKE" -S "$src" -B "$build" -G Ninja \
+      -DCMAKE_MAKE_PROGRAM="$NINJA" \
+      -DCMAKE_BUILD_TYPE=Release \
+      -DCMAKE_INSTALL_PREFIX="$VENV" \
+      -DCMAKE_PREFIX_PATH="$VENV" \
+      -DBUILD_TESTING=OFF \
+      -DPython3_EXECUTABLE="$PY" \
+      -DPython3_FIND_VIRTUALENV=ONLY \
+      -DPython3_INCLUDE_DIR="$PY_INC" \
+      -DPython3_NumPy_INCLUDE_DIR="$NP_INC" \
+      -DPYTHON_INSTALL_DIR="${PY_SITE#"$VENV"/}" \
+      -DPYTHON_EXECUTABLE="$PY" \
+      > "$build/configure.log" 2>&1 || { tail -n 40 "$build/configure.log" >&2; die "cmake configure of $name failed (full log: $build/configure.log)"; }
+  fi
 
-log "building (ninja)"
-"$CMAKE" --build "$BUILD" > "$BUILD/build.log" 2>&1 ||
-  { tail -n 40 "$BUILD/build.log" >&2; die "build failed (full log: $BUILD/build.log)"; }
-"$CMAKE" --install "$BUILD" > "$BUILD/install.log" 2>&1 ||
-  { tail -n 40 "$BUILD/install.log" >&2; die "install failed (full log: $BUILD/install.log)"; }
-n_new=$(grep -c '^-- Installing' "$BUILD/install.log" || true)
-log "installed into $VENV ($n_new files updated) in $(( $(date +%s) - t0 )) s"
+  log "building $name (ninja)"
+  "$CMAKE" --build "$build" > "$build/build.log" 2>&1 ||
+    { tail -n 40 "$build/build.log" >&2; die "build of $name failed (full log: $build/build.log)"; }
+  "$CMAKE" --install "$build" > "$build/install.log" 2>&1 ||
+    { tail -n 40 "$build/install.log" >&2; die "install of $name failed (full log: $build/install.log)"; }
+  n_new=$(grep -c '^-- Installing' "$build/install.log" || true)
+  log "installed $name into $VENV ($n_new files updated) in $(( $(date +%s) - t0 )) s"
+}
+
+# tf2_msgs first (a ROS install or a wheel that has it wins: then ours is not built)
+TF2_BUILD="$(dirname "$BUILD")/tf2_msgs"
+if [ -f "$VENV/share/tf2_msgs/package.xml" ] && [ ! -f "$TF2_BUILD/install_manifest.txt" ]; then
+  log "tf2_msgs is already installed in $VENV (not by this script): not building msg_schemas/tf2_msgs"
+else
+  build_pkg "$SRC/tf2_msgs" "$TF2_BUILD"
+fi
+build_pkg "$SRC" "$BUILD"
 
 # --- 3. check the result from the venv's python -----------------------------------------------
-AMENT_PREFIX_PATH="$VENV" "$PY" - <<'EOF' || die "wfs_msgs was installed but does not import/load"
+AMENT_PREFIX_PATH="$VENV" "$PY" - <<'EOF' || die "wfs_msgs or tf2_msgs was installed but does not import/load"
 from rclpy.serialization import serialize_message, deserialize_message
 from wfs_msgs.msg import WrenchFeasibleSet
 from wfs_msgs.srv import MaxForce
@@ -122,6 +138,10 @@ m = WrenchFeasibleSet(status=WrenchFeasibleSet.STATUS_INPUT_CLAMPED, capacities=
 m2 = deserialize_message(serialize_message(m), WrenchFeasibleSet)  # loads the C type support
 assert m2.status == 5 and list(m2.capacities) == [1.5], m2
 MaxForce.Request(); MaxForce.Response()
+from geometry_msgs.msg import TransformStamped
+from tf2_msgs.msg import TFMessage
+t = TFMessage(transforms=[TransformStamped(child_frame_id="h")])
+assert deserialize_message(serialize_message(t), TFMessage).transforms[0].child_frame_id == "h"
 import wfs_msgs
-print("[build_msgs] ok: import wfs_msgs.msg, wfs_msgs.srv from", wfs_msgs.__path__[0])
+print("[build_msgs] ok: import wfs_msgs.msg, wfs_msgs.srv, tf2_msgs.msg from", wfs_msgs.__path__[0])
 EOF

@@ -3,7 +3,7 @@
 #   1. python3 -m venv VENV_DIR                       (skipped if it exists)
 #   2. pip install -r requirements.txt                (skipped if requirements.txt is unchanged)
 #   3. pip install -e .                               (skipped if setup.py/setup.cfg/package.xml unchanged)
-#   4. scripts/build_msgs.sh VENV_DIR                 (incremental; builds the wfs_msgs interfaces)
+#   4. scripts/build_msgs.sh VENV_DIR                 (incremental; builds the tf2_msgs and wfs_msgs interfaces)
 # It prints a few progress lines; the full output of every step goes to VENV_DIR/setup.log (rewritten
 # each run).  On a failure it prints the log's last lines and its path, and exits non-zero.
 #
@@ -49,7 +49,7 @@ PIP_PROGRESS='
 /^Installing collected packages/ { printf "[setup_env]   %d requirements resolved; installing\n", n; fflush() }
 /^Successfully installed/ { printf "[setup_env]   installed %d package%s\n", NF - 2, (NF == 3 ? "" : "s"); fflush() }'
 # build_msgs.sh: its configure and install lines
-MSGS_PROGRESS='/^\[build_msgs\] (configuring|installed into)/ { print "[setup_env]   " substr($0, 14); fflush() }'
+MSGS_PROGRESS='/^\[build_msgs\] (configuring|installed )/ { print "[setup_env]   " substr($0, 14); fflush() }'
 
 hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
 T_START=$(date +%s)
@@ -116,7 +116,7 @@ for item in package.xml config; do
 done
 
 # --- 4. interfaces -----------------------------------------------------------------------------
-step "building the wfs_msgs interfaces: scripts/build_msgs.sh $VENV (the first build takes about a minute)"
+step "building the tf2_msgs and wfs_msgs interfaces: scripts/build_msgs.sh $VENV (the first build takes about a minute)"
 logged "scripts/build_msgs.sh" "$MSGS_PROGRESS" "$REPO/scripts/build_msgs.sh" "$VENV"
 done_step
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -106,7 +107,7 @@ class SensorCalibration:
     samples: int
     thorax_mode: str = "upright"
 
-    def segment_frames(self, quats: Mapping[str, Sequence[float] | None]) -> tuple[dict[str, np.ndarray | None], str]:
+    def segment_frames(self, quats: Mapping[str, Any]) -> tuple[dict[str, np.ndarray | None], str]:
         """Segment frames in the thorax frame from sensor quaternions (world), and "" or the reason
         they are not valid (a quaternion not unit or not finite, the thorax absent)."""
         qt = quats.get("thorax")
