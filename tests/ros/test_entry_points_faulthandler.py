@@ -44,6 +44,7 @@ BAD_PARAMS = ["--ros-args", "--params-file", "/nonexistent/params.yaml"]
     [
         ("wfs_ros.ros.node", ["wfs_node", *BAD_PARAMS]),
         ("wfs_ros.apps.assist", ["wfs_assist", *BAD_PARAMS]),
+        ("wfs_ros.ros.arm_pose", ["wfs_arm_pose", *BAD_PARAMS]),
         ("wfs_ros.apps.cli", ["--help"]),
         ("wfs_ros.apps.demo", ["--help"]),
         ("wfs_ros.apps.playback.recorder", ["wfs_record", "--help"]),
