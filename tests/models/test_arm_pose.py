@@ -233,3 +233,22 @@ def test_calibration_round_trip_and_rejections(kin, tmp_path):
     path.write_text("nothing: here\n")
     with pytest.raises(calibration.CalibrationError):
         calibration.SensorCalibration.load(path)
+
+
+def test_compiled_fit_evaluates_the_same_chain(kin):
+    from wfs_ros.pose import fit_kernel
+
+    rng = np.random.default_rng(4)
+    lo, hi = kin.ranges.T
+    q = lo + rng.random(7) * (hi - lo)
+    r, J, model = np.empty(12), np.empty((12, 7)), np.zeros((4, 3, 3))
+    T = np.zeros((4, 3, 3))
+    d, Jd = kin.directions_jacobian(q)
+    fit_kernel.evaluate(0, q, T, np.ones(4), *kin.kernel_arrays("directions"), True, r, J, model)
+    np.testing.assert_allclose(model[:, :, 0], d, atol=1e-12)
+    np.testing.assert_allclose(J.reshape(4, 3, 7), Jd, atol=1e-12)
+    frames, Jw = kin.frames_jacobian(q)
+    fit_kernel.evaluate(1, q, T, np.ones(4), *kin.kernel_arrays("frames"), True, r, J, model)
+    for i, seg in enumerate(("upper_arm", "forearm", "hand")):
+        np.testing.assert_allclose(model[i], frames[seg], atol=1e-12)
+        np.testing.assert_allclose(J[3 * i : 3 * i + 3], Jw[i], atol=1e-12)

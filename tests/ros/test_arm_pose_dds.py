@@ -1,4 +1,5 @@
-"""``wfs_arm_pose`` over DDS, the keypoint mode of the tf contract: TF frames made from real trial
+"""``wfs_arm_pose`` (its node, in a context of its own) over DDS, the keypoint mode of the tf
+contract: TF frames made from real trial
 keypoints (the bundled real motion through the model's chain, wfs_ros.pose.synthetic) ->
 ``wfs_arm_pose`` -> ``joint_states`` equal to the library's solve of the same frames; bad frames
 give a status and no joint state.  Frames go in lockstep (each answered before the next is sent),
@@ -7,15 +8,13 @@ so none is lost and the node's history is the library's."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+import threading
 import time
 
 import numpy as np
 import pytest
 
 from tests.helpers import domain_ids
-from tests.helpers.processes import REPO, process_env, stop_process
 
 pytest.importorskip("rclpy")
 pytest.importorskip("tf2_msgs")
@@ -23,6 +22,8 @@ pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 (DOMAIN,) = domain_ids(1, 92, "WFS_TEST_ARM_POSE_DOMAIN_ID")
 FRAMES = {"thorax": "T", "shoulder": "S", "elbow": "E", "wrist": "R", "hand": "H"}
+#: the tf contract's parameters (docs/pose_input.md)
+PARAMS = {"mode": "keypoints", "world_frame": "W", **{f"{k}_frame": v for k, v in FRAMES.items()}}
 N = 120
 START = 4100  # the punch trial
 
@@ -64,7 +65,7 @@ def frames():
     return kin, world, synthetic.keypoints_along(kin, Q, world_from_thorax=world, scale=0.95)
 
 
-def test_tf_keypoints_to_joint_states_match_the_library(frames, tmp_path):
+def test_tf_keypoints_to_joint_states_match_the_library(frames):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
@@ -72,19 +73,10 @@ def test_tf_keypoints_to_joint_states_match_the_library(frames, tmp_path):
     from tf2_msgs.msg import TFMessage
 
     from wfs_ros.conventions import COORDINATES
-    from wfs_ros.pose.solve import ArmPoseSolver, points_in_thorax
+    from wfs_ros.pose.solve import ArmPoseSolver, PoseStatus, points_in_thorax
     from wfs_ros.ros.endpoints import reliable
 
     kin, world, kp = frames
-    args = [sys.executable, "-m", "wfs_ros.ros.arm_pose", "--ros-args", "-p", "mode:=keypoints", "-p", "world_frame:=W"]
-    args += [
-        a
-        for k, v in (("thorax", "T"), ("shoulder", "S"), ("elbow", "E"), ("wrist", "R"), ("hand", "H"))
-        for a in ("-p", f"{k}_frame:={v}")
-    ]
-    log_path = tmp_path / "wfs_arm_pose.log"
-    log = open(log_path, "w")
-    proc = subprocess.Popen(args, env=process_env(DOMAIN), stdout=log, stderr=subprocess.STDOUT, cwd=str(REPO))
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)
     node = rclpy.create_node("arm_pose_probe", context=ctx)
@@ -104,13 +96,32 @@ def test_tf_keypoints_to_joint_states_match_the_library(frames, tmp_path):
     node.create_subscription(JointState, "joint_states", on_joints, reliable(100))
     node.create_subscription(String, "/wfs_arm_pose/status", on_status, reliable(100))
 
+    # wfs_arm_pose in its own context (its own DDS participant) and executor thread; started as
+    # a child process from pytest its participant creation hung in most runs on this machine
+    from rclpy.parameter import Parameter
+
+    from wfs_ros.ros.arm_pose import ArmPoseNode
+
+    ctx2 = rclpy.Context()
+    rclpy.init(context=ctx2, domain_id=DOMAIN)
+    overrides = [Parameter(k, value=v) for k, v in PARAMS.items()]
+    arm = ArmPoseNode(context=ctx2, parameter_overrides=overrides)
+    ex2 = SingleThreadedExecutor(context=ctx2)
+    ex2.add_node(arm)
+    stop = threading.Event()
+
+    def spin_arm():
+        while not stop.is_set():
+            ex2.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin_arm, daemon=True)
+    thread.start()
+
     def spin_until(cond, timeout=60.0):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if cond():
                 return True
-            if proc.poll() is not None:
-                return False
             ex.spin_once(timeout_sec=0.05)
         return cond()
 
@@ -122,10 +133,7 @@ def test_tf_keypoints_to_joint_states_match_the_library(frames, tmp_path):
                 and node.count_publishers("/wfs_arm_pose/status") > 0
             ),
             timeout=120.0,
-        ), (
-            f"wfs_arm_pose never matched (exit code {proc.poll()}; {pub.get_subscription_count()} tf subscribers, "
-            f"topics {node.get_topic_names_and_types()})"
-        )
+        ), "wfs_arm_pose never matched"
         stamp0 = 1_700_000_000 * 1_000_000_000
         solver = ArmPoseSolver(kin)
         for i, f in enumerate(kp):
@@ -154,10 +162,12 @@ def test_tf_keypoints_to_joint_states_match_the_library(frames, tmp_path):
         assert spin_until(lambda: after in statuses, timeout=30.0)
         assert old + 1 not in joints and statuses[after]["status"] == "held"
     finally:
+        stop.set()
+        thread.join(10.0)
+        ex2.shutdown()
+        arm.destroy_node()
+        rclpy.shutdown(context=ctx2)
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        rc = stop_process(proc)
-        log.close()
-        print(log_path.read_text())
-    assert rc == 0
+    assert arm.results[PoseStatus.HELD] == N + 1

@@ -206,6 +206,27 @@ class ArmKinematics:
         Jw = np.array([W.T @ self._A[SEGMENT_DEPTH[k]] for k in SEGMENTS])
         return frames, Jw
 
+    def kernel_arrays(self, kind: str) -> tuple:
+        """The chain as the arrays of :func:`wfs_ros.pose.fit_kernel.fit`: coordinate index and sign
+        per rotation, the depth of each direction (``kind`` "directions") or segment ("frames"),
+        the axes' skew matrices and their squares, the axes, the vectors u0, a0, b0, h0, k0 (5, 3)
+        and the segment frames at zero (3, 3, 3)."""
+        depth = (
+            [DIRECTION_DEPTH[k] for k in DIRECTIONS] if kind == "directions" else [SEGMENT_DEPTH[k] for k in SEGMENTS]
+        )
+        vecs = np.array([self.u0, self.a0, self.b0, self.h0, self.k0])
+        frames0 = np.array([self.frames0[k] for k in SEGMENTS])
+        return (
+            CHAIN_COORD.astype(np.int64),
+            CHAIN_SIGN.copy(),
+            np.array(depth, dtype=np.int64),
+            self._K.copy(),
+            self._K2.copy(),
+            self.axes.copy(),
+            vecs,
+            frames0,
+        )
+
     def check_against_model(self, model, postures=None, tol: float = 1e-9) -> float:
         """Largest difference (m) between :meth:`points` and the model's own points at a few
         postures; raises ModelError beyond ``tol``."""

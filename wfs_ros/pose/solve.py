@@ -23,6 +23,8 @@ import numpy as np
 
 from ..conventions import COORDINATES, N_COORDS
 from ..models.mirror import MIRROR_Y, SIDES
+from .fit_kernel import DIRECTIONS_KIND, FRAMES_KIND
+from .fit_kernel import fit as fit_kernel
 from .kinematics import DIRECTIONS, SEGMENTS, ArmKinematics, rotation_angle
 
 #: plane of elevation: held below HOLD_BELOW elevation, taken from the data above FREE_ABOVE
@@ -157,6 +159,7 @@ class ArmPoseSolver:
         self.max_fit_residual_deg = float(max_fit_residual_deg)
         self._lo, self._hi = kin.ranges[:, 0].copy(), kin.ranges[:, 1].copy()
         self._u0 = kin.u0 / np.linalg.norm(kin.u0)
+        self._arrays = {k: kin.kernel_arrays(k) for k in ("directions", "frames")}
         self.reset()
 
     def reset(self) -> None:
@@ -293,46 +296,30 @@ class ArmPoseSolver:
     def _solve_directions(self, stamp_ns: int, targets: dict[str, np.ndarray], held: tuple[str, ...]) -> PoseResult:
         return self._solve(stamp_ns, "directions", targets, held)
 
-    def _residual(self, kind: str, q: np.ndarray, targets: dict[str, np.ndarray], need_j: bool = True):
-        """Stacked residual and Jacobian of the active targets."""
-        kin = self.kin
-        if kind == "directions":
-            d, J = kin.directions_jacobian(q, need_jacobian=need_j)
-            idx = [DIRECTIONS.index(k) for k in targets]
-            r = np.concatenate([d[i] - targets[k] for i, k in zip(idx, targets)])
-            return r, (None if J is None else J[idx].reshape(-1, N_COORDS)), d
-        if need_j:
-            frames, Jw = kin.frames_jacobian(q)
-        else:
-            frames = kin.segment_frames(q)
-        keys = list(targets)
-        model = np.hstack([frames[k] for k in keys])  # (3, 3n): the segments' axes
-        meas = np.hstack([targets[k] for k in keys])
-        # the rotation vector from the model's frame to the measured one is ~ 0.5 sum_c model_c x meas_c,
-        # and it changes by -Jw dq: residual -e with Jacobian Jw
-        cross = model[_I1] * meas[_I2] - model[_I2] * meas[_I1]
-        e = 0.5 * cross.reshape(3, len(keys), 3).sum(axis=2)
-        r = -e.T.reshape(-1)
-        J = None if not need_j else np.vstack([Jw[SEGMENTS.index(k)] for k in keys])
-        return r, J, frames
+    def _pack(self, kind: str, targets: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The measured targets as the kernel's (4, 3, 3) array and (4,) activity flags."""
+        T = np.zeros((4, 3, 3))
+        active = np.zeros(4)
+        names = DIRECTIONS if kind == "directions" else SEGMENTS
+        for k, v in targets.items():
+            i = names.index(k)
+            if kind == "directions":
+                T[i, :, 0] = v
+            else:
+                T[i] = v
+            active[i] = 1.0
+        return T, active
 
-    def _fit(self, kind, q, targets, prior, w_prior, iters, free):
-        """Bounded Gauss-Newton from q; returns q, the squared residual and the model's directions
-        or frames at q."""
-        lo, hi = self._lo, self._hi
-        w2 = w_prior**2
-        D = np.diag(w2)
-        for _ in range(iters):
-            r, J, _ = self._residual(kind, q, targets)
-            J = J * free
-            step = np.linalg.solve(J.T @ J + D, -(J.T @ r + w2 * (q - prior)))
-            q_new = np.minimum(np.maximum(q + step, lo), hi)
-            moved = float(np.max(np.abs(q_new - q)))
-            q = q_new
-            if moved < 2e-4:
-                break
-        r, _, model = self._residual(kind, q, targets, need_j=False)
-        return q, float(r @ r), model
+    def _fit(self, kind, q, packed, prior, w_prior, iters, free):
+        """Bounded Gauss-Newton from q (:func:`wfs_ros.pose.fit_kernel.fit`); returns q, the squared
+        residual and the model's directions (4, 3) or frames (dict) at q."""
+        T, active = packed
+        arrays = self._arrays[kind]
+        k = DIRECTIONS_KIND if kind == "directions" else FRAMES_KIND
+        q, err, model = fit_kernel(k, q, T, active, prior, w_prior, free, self._lo, self._hi, iters, *arrays)
+        if kind == "directions":
+            return q, err, model[:, :, 0]
+        return q, err, {s: model[i] for i, s in enumerate(SEGMENTS)}
 
     def _measured_upper_arm(self, kind: str, targets: dict[str, np.ndarray]) -> np.ndarray:
         if kind == "directions":
@@ -346,17 +333,18 @@ class ArmPoseSolver:
         for c in held:
             free[COORDINATES.index(c)] = 0.0
         u = self._measured_upper_arm(kind, targets)
+        packed = self._pack(kind, targets)
         if self._q_prev is None:
-            q, err, model = self._multistart(kind, targets, u, free)
+            q, err, model = self._multistart(kind, packed, u, free)
         else:
             seed, wgt = shoulder_seed(self._q_prev, u, lo, hi)
             w = continuity_weights(wgt)
-            q, err, model = self._fit(kind, seed.copy(), targets, seed, w, self.iterations, free)
+            q, err, model = self._fit(kind, seed, packed, seed, w, self.iterations, free)
             if self._upper_arm_error(kind, model, targets) > 0.1:  # upper arm lost: restart from several seeds
                 for rot in np.radians([-60.0, 0.0, 60.0, 120.0]):
                     s0 = seed.copy()
                     s0[2] = np.clip(rot, lo[2], hi[2])
-                    q2, err2, model2 = self._fit(kind, s0, targets, seed, np.full(N_COORDS, 1e-3), 12, free)
+                    q2, err2, model2 = self._fit(kind, s0, packed, seed, np.full(N_COORDS, 1e-3), 12, free)
                     if err2 < err:
                         q, err, model = q2, err2, model2
         residual = self._residuals_deg(kind, model, targets)
@@ -382,7 +370,7 @@ class ArmPoseSolver:
             return float(np.linalg.norm(model[0] - targets["upper_arm"]))
         return 2.0 * np.sin(0.5 * rotation_angle(model["upper_arm"], targets["upper_arm"]))
 
-    def _multistart(self, kind, targets, u, free):
+    def _multistart(self, kind, packed, u, free):
         """First frame: analytic shoulder seed, several axial-rotation and pronation starts."""
         lo, hi = self._lo, self._hi
         plane, elev = analytic_shoulder(u)
@@ -393,7 +381,7 @@ class ArmPoseSolver:
                 s0 = base.copy()
                 s0[2] = np.clip(rot, lo[2], hi[2])
                 s0[4] = np.clip(ps, lo[4], hi[4])
-                q, err, model = self._fit(kind, s0.copy(), targets, s0, np.full(N_COORDS, 1e-3), 12, free)
+                q, err, model = self._fit(kind, s0, packed, s0, np.full(N_COORDS, 1e-3), 12, free)
                 if best is None or err < best[1]:
                     best = (q, err, model)
         assert best is not None
