@@ -252,3 +252,13 @@ def test_compiled_fit_evaluates_the_same_chain(kin):
     for i, seg in enumerate(("upper_arm", "forearm", "hand")):
         np.testing.assert_allclose(model[i], frames[seg], atol=1e-12)
         np.testing.assert_allclose(J[3 * i : 3 * i + 3], Jw[i], atol=1e-12)
+
+
+def test_a_jump_is_solved_from_several_starts(kin, motion):
+    """From the N-pose straight to a punch (no frames between): the continuity seed fails, the
+    solver starts afresh instead of refusing every frame from then on."""
+    solver = ArmPoseSolver(kin)
+    assert solver.solve_frames(0, kin.segment_frames(np.zeros(7))).status is PoseStatus.OK
+    q = motion[1][0]
+    r = solver.solve_frames(1, kin.segment_frames(q))
+    assert r.status is PoseStatus.OK and max(r.residual_deg.values()) < 1.0, r

@@ -1,12 +1,20 @@
-"""``wfs_arm_pose`` (its node, in a context of its own) over DDS, the keypoint mode of the tf
-contract: TF frames made from real trial
-keypoints (the bundled real motion through the model's chain, wfs_ros.pose.synthetic) ->
-``wfs_arm_pose`` -> ``joint_states`` equal to the library's solve of the same frames; bad frames
-give a status and no joint state.  Frames go in lockstep (each answered before the next is sent),
-so none is lost and the node's history is the library's."""
+"""``wfs_arm_pose`` (its node, in a context of its own) over DDS: TF frames made from real trial
+motion (the bundled real motion through the model's chain, wfs_ros.pose.synthetic) ->
+``wfs_arm_pose`` -> ``joint_states`` equal to the library's solve of the same frames.
+
+* the keypoint mode of the tf contract (T, S, E, R, H in W); bad frames give a status and no
+  joint state;
+* the orientation mode: four sensors with arbitrary mountings, calibrated through ``~/calibrate``
+  from one second of N-pose, the calibration saved as YAML.
+
+Frames go in lockstep (each answered on ``~/status`` before the next is sent), so none is lost and
+the node's history is the library's.  The node runs in this process (own context, own executor
+thread): started as a pytest child process, its DDS participant creation hung in most runs on the
+shared machine (wfs_node's signal test timed out the same way there)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -20,30 +28,26 @@ pytest.importorskip("rclpy")
 pytest.importorskip("tf2_msgs")
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
-(DOMAIN,) = domain_ids(1, 92, "WFS_TEST_ARM_POSE_DOMAIN_ID")
+DOMAINS = domain_ids(2, 92, "WFS_TEST_ARM_POSE_DOMAIN_ID")
 FRAMES = {"thorax": "T", "shoulder": "S", "elbow": "E", "wrist": "R", "hand": "H"}
 #: the tf contract's parameters (docs/pose_input.md)
 PARAMS = {"mode": "keypoints", "world_frame": "W", **{f"{k}_frame": v for k, v in FRAMES.items()}}
+SENSORS = {"thorax": "thorax_imu", "upper_arm": "upper_arm_imu", "forearm": "forearm_imu", "hand": "hand_imu"}
 N = 120
 START = 4100  # the punch trial
 
 
-def _tf(stamp_ns, world, R_thorax, p_thorax, points):
+def _tf(stamp_ns, poses):
+    """A TFMessage of frames in W: name -> (quaternion (x, y, z, w), position)."""
     from geometry_msgs.msg import TransformStamped
     from tf2_msgs.msg import TFMessage
 
-    from wfs_ros.pose.calibration import matrix_to_quat
-
     out = []
-    for name, child in FRAMES.items():
+    for child, (quat, pos) in poses.items():
         t = TransformStamped()
-        t.header.frame_id = world
+        t.header.frame_id = "W"
         t.header.stamp.sec, t.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         t.child_frame_id = child
-        if name == "thorax":
-            pos, quat = p_thorax, matrix_to_quat(R_thorax)
-        else:
-            pos, quat = points[name], np.array([0.0, 0.0, 0.0, 1.0])
         t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(x) for x in pos)
         r = t.transform.rotation
         r.x, r.y, r.z, r.w = (float(x) for x in quat)
@@ -51,62 +55,62 @@ def _tf(stamp_ns, world, R_thorax, p_thorax, points):
     return TFMessage(transforms=out)
 
 
+def _keypoint_poses(world, points):
+    from wfs_ros.pose.calibration import matrix_to_quat
+
+    ident = np.array([0.0, 0.0, 0.0, 1.0])
+    poses = {"T": (matrix_to_quat(world[0]), world[1])}
+    poses.update({FRAMES[k]: (ident, v) for k, v in points.items() if k in FRAMES and k != "thorax"})
+    return poses
+
+
 @pytest.fixture(scope="module")
-def frames():
+def motion():
     from wfs_ros.bags import BUNDLED_RECORDING
     from wfs_ros.bags.bag import read_joint_states
     from wfs_ros.models import load_model
-    from wfs_ros.pose import synthetic
     from wfs_ros.pose.kinematics import ArmKinematics
 
     Q = np.array([r.positions for r in read_joint_states(BUNDLED_RECORDING.parent / "real_motion")])[START : START + N]
-    kin = ArmKinematics.from_myoarm(load_model("myoarm"))
-    world = (synthetic.rotvec_matrix([0.05, 0.1, 1.3]), np.array([0.5, 1.0, 1.2]))
-    return kin, world, synthetic.keypoints_along(kin, Q, world_from_thorax=world, scale=0.95)
+    return ArmKinematics.from_myoarm(load_model("myoarm")), Q
 
 
-def test_tf_keypoints_to_joint_states_match_the_library(frames):
+@contextlib.contextmanager
+def _pair(domain, params):
+    """A probe node and wfs_arm_pose, each in its own context; yields the probe's endpoints."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
-    from wfs_ros.conventions import COORDINATES
-    from wfs_ros.pose.solve import ArmPoseSolver, PoseStatus, points_in_thorax
+    from wfs_ros.ros.arm_pose import ArmPoseNode
     from wfs_ros.ros.endpoints import reliable
 
-    kin, world, kp = frames
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
+    ctx, ctx2 = rclpy.Context(), rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=ctx2, domain_id=domain)
     node = rclpy.create_node("arm_pose_probe", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    ex, ex2 = SingleThreadedExecutor(context=ctx), SingleThreadedExecutor(context=ctx2)
     ex.add_node(node)
-    joints: dict[int, JointState] = {}
-    statuses: dict[int, dict] = {}
+    got = {"joints": {}, "status": {}, "calibration": []}
 
     def on_joints(m):
-        joints[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = m
+        got["joints"][m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = m
 
     def on_status(m):
         d = json.loads(m.data)
-        statuses[d["stamp_ns"]] = d
+        if "calibration" in d:
+            got["calibration"].append(d)
+        else:
+            got["status"][d["stamp_ns"]] = d
 
-    pub = node.create_publisher(TFMessage, "/tf", reliable(100))
+    tf = node.create_publisher(TFMessage, "/tf", reliable(100))
+    cal = node.create_publisher(String, "/wfs_arm_pose/calibrate", reliable(10))
     node.create_subscription(JointState, "joint_states", on_joints, reliable(100))
     node.create_subscription(String, "/wfs_arm_pose/status", on_status, reliable(100))
-
-    # wfs_arm_pose in its own context (its own DDS participant) and executor thread; started as
-    # a child process from pytest its participant creation hung in most runs on this machine
-    from rclpy.parameter import Parameter
-
-    from wfs_ros.ros.arm_pose import ArmPoseNode
-
-    ctx2 = rclpy.Context()
-    rclpy.init(context=ctx2, domain_id=DOMAIN)
-    overrides = [Parameter(k, value=v) for k, v in PARAMS.items()]
-    arm = ArmPoseNode(context=ctx2, parameter_overrides=overrides)
-    ex2 = SingleThreadedExecutor(context=ctx2)
+    arm = ArmPoseNode(context=ctx2, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     ex2.add_node(arm)
     stop = threading.Event()
 
@@ -128,39 +132,14 @@ def test_tf_keypoints_to_joint_states_match_the_library(frames):
     try:
         assert spin_until(
             lambda: (
-                pub.get_subscription_count() > 0
+                tf.get_subscription_count() > 0
+                and cal.get_subscription_count() > 0
                 and node.count_publishers("joint_states") > 0
                 and node.count_publishers("/wfs_arm_pose/status") > 0
             ),
             timeout=120.0,
         ), "wfs_arm_pose never matched"
-        stamp0 = 1_700_000_000 * 1_000_000_000
-        solver = ArmPoseSolver(kin)
-        for i, f in enumerate(kp):
-            stamp = stamp0 + i * 10_000_000
-            pts = {k: v for k, v in f.items() if k in FRAMES}
-            pub.publish(_tf(stamp, "W", world[0], world[1], pts))
-            assert spin_until(lambda s=stamp: s in statuses, timeout=30.0), f"no answer to frame {i}"
-            expect = solver.solve_keypoints(stamp, points_in_thorax(world, pts))
-            assert statuses[stamp]["status"] == str(expect.status) == "held"  # no index/pinky: pronation held
-            m = joints[stamp]
-            assert list(m.name) == list(COORDINATES)
-            np.testing.assert_allclose(np.array(m.position), expect.q, atol=1e-9)
-            assert statuses[stamp]["residual_deg"].keys() == {"upper_arm", "forearm", "hand"}
-        # a bad frame: the elbow far off (segment lengths inconsistent) -> a status, no joint state
-        stamp = stamp0 + N * 10_000_000
-        bad = {k: v for k, v in kp[-1].items() if k in FRAMES}
-        bad["elbow"] = bad["shoulder"] + 3.0 * (bad["elbow"] - bad["shoulder"])
-        pub.publish(_tf(stamp, "W", world[0], world[1], bad))
-        assert spin_until(lambda: stamp in statuses, timeout=30.0)
-        assert statuses[stamp]["status"] == "inconsistent" and stamp not in joints
-        # an old frame (out of order) -> nothing solved, nothing published
-        old = stamp0 + 5 * 10_000_000
-        pub.publish(_tf(old + 1, "W", world[0], world[1], bad))
-        after = stamp0 + (N + 1) * 10_000_000
-        pub.publish(_tf(after, "W", world[0], world[1], {k: v for k, v in kp[-1].items() if k in FRAMES}))
-        assert spin_until(lambda: after in statuses, timeout=30.0)
-        assert old + 1 not in joints and statuses[after]["status"] == "held"
+        yield tf, cal, got, spin_until, arm
     finally:
         stop.set()
         thread.join(10.0)
@@ -170,4 +149,91 @@ def test_tf_keypoints_to_joint_states_match_the_library(frames):
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_tf_keypoints_to_joint_states_match_the_library(motion):
+    from wfs_ros.conventions import COORDINATES
+    from wfs_ros.pose import synthetic
+    from wfs_ros.pose.solve import ArmPoseSolver, PoseStatus, points_in_thorax
+
+    kin, Q = motion
+    world = (synthetic.rotvec_matrix([0.05, 0.1, 1.3]), np.array([0.5, 1.0, 1.2]))
+    kp = synthetic.keypoints_along(kin, Q, world_from_thorax=world, scale=0.95)
+    with _pair(DOMAINS[0], PARAMS) as (tf, _cal, got, spin_until, arm):
+        stamp0 = 1_700_000_000 * 1_000_000_000
+        solver = ArmPoseSolver(kin)
+        for i, f in enumerate(kp):
+            stamp = stamp0 + i * 10_000_000
+            pts = {k: v for k, v in f.items() if k in FRAMES}
+            tf.publish(_tf(stamp, _keypoint_poses(world, pts)))
+            assert spin_until(lambda s=stamp: s in got["status"], timeout=30.0), f"no answer to frame {i}"
+            expect = solver.solve_keypoints(stamp, points_in_thorax(world, pts))
+            assert got["status"][stamp]["status"] == str(expect.status) == "held"  # no index/pinky: pronation held
+            m = got["joints"][stamp]
+            assert list(m.name) == list(COORDINATES)
+            np.testing.assert_allclose(np.array(m.position), expect.q, atol=1e-9)
+            assert got["status"][stamp]["residual_deg"].keys() == {"upper_arm", "forearm", "hand"}
+        # a bad frame: the elbow far off (segment lengths inconsistent) -> a status, no joint state
+        stamp = stamp0 + N * 10_000_000
+        bad = {k: v for k, v in kp[-1].items() if k in FRAMES}
+        bad["elbow"] = bad["shoulder"] + 3.0 * (bad["elbow"] - bad["shoulder"])
+        tf.publish(_tf(stamp, _keypoint_poses(world, bad)))
+        assert spin_until(lambda: stamp in got["status"], timeout=30.0)
+        assert got["status"][stamp]["status"] == "inconsistent" and stamp not in got["joints"]
+        # an old frame (out of order) -> nothing solved, nothing published
+        old = stamp0 + 5 * 10_000_000 + 1
+        tf.publish(_tf(old, _keypoint_poses(world, bad)))
+        after = stamp0 + (N + 1) * 10_000_000
+        tf.publish(_tf(after, _keypoint_poses(world, {k: v for k, v in kp[-1].items() if k in FRAMES})))
+        assert spin_until(lambda: after in got["status"], timeout=30.0)
+        assert old not in got["joints"] and got["status"][after]["status"] == "held"
     assert arm.results[PoseStatus.HELD] == N + 1
+
+
+def test_orientations_calibrated_over_dds(motion, tmp_path):
+    from wfs_ros.pose import calibration, synthetic
+    from wfs_ros.pose.solve import ArmPoseSolver
+
+    kin, Q = motion
+    rng = np.random.default_rng(9)
+    mounts = {k: synthetic.random_rotation(rng, 2.0) for k in calibration.SENSORS}
+    # the thorax sensor tilted on the sternum, its x axis in the sagittal plane (forward once made
+    # horizontal: the node's default); the arm sensors mounted anyhow
+    mounts["thorax"] = synthetic.rotvec_matrix([0.0, 0.3, 0.0])
+    heading = synthetic.rotvec_matrix([0.0, 0.0, 1.1])
+    still = synthetic.sensor_quaternions_along(kin, np.zeros((110, 7)), mounts, world_from_thorax=heading)
+    moving = synthetic.sensor_quaternions_along(kin, Q, mounts, world_from_thorax=heading)
+    cal_file = tmp_path / "cal.yaml"
+    params = {"mode": "orientations", "world_frame": "W", "calibration_file": str(cal_file)}
+    zero = np.zeros(3)
+    with _pair(DOMAINS[1], params) as (tf, cal, got, spin_until, _arm):
+        from std_msgs.msg import String
+
+        stamp0 = 1_700_000_000 * 1_000_000_000
+        tf.publish(_tf(stamp0, {SENSORS[k]: (q, zero) for k, q in still[0].items()}))
+        assert spin_until(lambda: stamp0 in got["status"])
+        assert got["status"][stamp0]["status"] == "not_calibrated" and not got["joints"]
+        cal.publish(String(data="n_pose"))
+        stamp = stamp0
+        for i, s in enumerate(still[1:] + moving):
+            stamp = stamp0 + (i + 1) * 10_000_000
+            tf.publish(_tf(stamp, {SENSORS[k]: (q, zero) for k, q in s.items()}))
+            assert spin_until(lambda s=stamp: s in got["status"], timeout=30.0), f"no answer to frame {i}"
+        assert [c["calibration"] for c in got["calibration"]] == ["ok"], got["calibration"]
+        assert cal_file.is_file()
+    saved = calibration.SensorCalibration.load(cal_file)
+    # the node's calibration and joint states are the library's on the same samples
+    n_cal = got["calibration"][0]["samples"]
+    ref = calibration.fit_calibration(still[1 : 1 + n_cal], kin, "n_pose")
+    for k in calibration.SENSORS:
+        np.testing.assert_allclose(saved.offsets[k], ref.offsets[k], atol=1e-9)
+    solver = ArmPoseSolver(kin)
+    stamps = [stamp0 + (110 + j) * 10_000_000 for j in range(N)]
+    for st, s in zip(stamps, moving):
+        expect = solver.solve_frames(st, ref.segment_frames(s)[0])
+        assert got["status"][st]["status"] == "ok"
+        np.testing.assert_allclose(np.array(got["joints"][st].position), expect.q, atol=1e-6)
+    # and they reproduce the recording (the offline fit) where the plane of elevation is defined
+    q = np.array([got["joints"][st].position for st in stamps])
+    a = synthetic.agreement(kin, q, Q, np.radians(25.0))
+    assert a["rms_deg"] <= 1.0, a

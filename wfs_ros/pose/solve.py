@@ -349,6 +349,13 @@ class ArmPoseSolver:
                         q, err, model = q2, err2, model2
         residual = self._residuals_deg(kind, model, targets)
         worst = max(residual.get("upper_arm", 0.0), residual.get("forearm", 0.0))
+        if not worst <= self.max_fit_residual_deg and self._q_prev is not None:
+            # far from the previous frame (a jump, a gap in the data): the first frame's several starts
+            q2, err2, model2 = self._multistart(kind, packed, u, free)
+            res2 = self._residuals_deg(kind, model2, targets)
+            if max(res2.get("upper_arm", 0.0), res2.get("forearm", 0.0)) < worst:
+                q, model, residual = q2, model2, res2
+                worst = max(residual.get("upper_arm", 0.0), residual.get("forearm", 0.0))
         if not worst <= self.max_fit_residual_deg:
             return PoseResult(
                 stamp_ns,
@@ -371,16 +378,20 @@ class ArmPoseSolver:
         return 2.0 * np.sin(0.5 * rotation_angle(model["upper_arm"], targets["upper_arm"]))
 
     def _multistart(self, kind, packed, u, free):
-        """First frame: analytic shoulder seed, several axial-rotation and pronation starts."""
+        """The first frame (or one far from the previous): analytic shoulder seed, several
+        axial-rotation and pronation starts."""
         lo, hi = self._lo, self._hi
         plane, elev = analytic_shoulder(u)
         base = np.clip(np.array([plane, elev, 0.0, 0.5, 0.0, 0.0, 0.0]), lo, hi)
+        if self._q_prev is not None:  # held coordinates keep their values
+            base = np.where(free > 0.0, base, self._q_prev)
         best = None
         for rot in np.radians([-60.0, 0.0, 60.0, 120.0]):
             for ps in np.radians([-60.0, 0.0, 60.0]) if free[4] else (0.0,):
                 s0 = base.copy()
                 s0[2] = np.clip(rot, lo[2], hi[2])
-                s0[4] = np.clip(ps, lo[4], hi[4])
+                if free[4]:
+                    s0[4] = np.clip(ps, lo[4], hi[4])
                 q, err, model = self._fit(kind, s0, packed, s0, np.full(N_COORDS, 1e-3), 12, free)
                 if best is None or err < best[1]:
                     best = (q, err, model)
