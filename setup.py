@@ -45,6 +45,7 @@ setup(
         "console_scripts": [
             "wfs = wfs_ros.apps.cli:main",
             "wfs_node = wfs_ros.ros.node:main",
+            "wfs_managed_node = wfs_ros.ros.managed:main",
             "wfs_record = wfs_ros.apps.playback.recorder:main",
             "wfs_play = wfs_ros.apps.playback.player:main",
             "wfs_demo = wfs_ros.apps.demo:main",

@@ -59,6 +59,10 @@
     # duplicate stamp not answered twice; while a cycle runs only the newest input is kept
     # (the others are answered "superseded"): no backlog.
     future_stamp_tolerance: 1.0        # s; stamps further ahead of the node clock are processed, reported
+    input_timeout: 0.0                 # s; inputs stopped longer: STATUS_INPUT_STALE answers on ~/capacity and
+                                       #   /diagnostics ERROR until they come again (0 = off; e.g. 0.2 beside a robot)
+    max_joint_speed: 34.90658503988659 # rad/s (2000 deg/s); a faster joint between two computed inputs is flagged
+                                       #   in the answer (joint_speed_implausible; 0 = off)
     # the measured hand force: geometry_msgs/WrenchStamped of the force the hand applies, frame_id = the
     # thorax frame (frame_id below) or base_frame; each answer then carries applied_force, utilization, force_margin and the GH load and
     # activation of the minimum-effort muscle tensions for the wrench nearest in time to its joint state

@@ -73,6 +73,7 @@ class Status(StrEnum):
     INTERNAL_ERROR = "internal_error"  # not computed: unexpected error (see the text and the log)
     POSE_STALE = "pose_stale"  # not computed: no thorax pose within pose_timeout before the stamp
     POSE_INVALID = "pose_invalid"  # not computed: the thorax pose for the stamp is not valid (reason in the text)
+    INPUT_STALE = "input_stale"  # no joint state for longer than input_timeout (not an answer to an input)
 
     @property
     def code(self) -> int:
@@ -103,5 +104,6 @@ _CODES: dict[Status, int] = {
     Status.INTERNAL_ERROR: 10,
     Status.POSE_STALE: 11,
     Status.POSE_INVALID: 12,
+    Status.INPUT_STALE: 13,
 }
 _BY_CODE: dict[int, Status] = {i: s for s, i in _CODES.items()}

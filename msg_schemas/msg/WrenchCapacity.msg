@@ -40,6 +40,8 @@ uint8 STATUS_STAMP_DROPPED=9  # not computed: stamp older than an already accept
 uint8 STATUS_INTERNAL_ERROR=10 # not computed: unexpected error in the node (status_text, log)
 uint8 STATUS_POSE_STALE=11     # not computed: no thorax pose within pose_timeout at or before the stamp
 uint8 STATUS_POSE_INVALID=12   # not computed: the thorax pose for the stamp is invalid (reason in status_text)
+uint8 STATUS_INPUT_STALE=13    # no joint state for longer than the node's input_timeout: not an answer to an
+                               # input (header.stamp: the node clock; input_age: since the newest input's stamp)
 # Only STATUS_OK, STATUS_ITERATION_CAP and STATUS_INPUT_CLAMPED carry a capacity; every other
 # status has NaN capacities, a NaN gh_jrf and empty face_planes.  A computed answer has STATUS_OK
 # (or STATUS_INPUT_CLAMPED) whatever its polytope's state: polytope_status says that.
@@ -49,6 +51,11 @@ string status_text
 bool capacities_exact         # true: the capacities and the force fields are exact at this posture
 float64 compute_time          # s, wall-clock time of this answer's computation (NaN when not computed)
 bool warm_start               # true if the capacities' LPs started from the previous cycle's bases
+
+# ---- how fresh and plausible the input is ------------------------------------------------------
+float64 input_age             # s, node clock when the answer left minus its input's stamp (inf: no input yet)
+float64 joint_speed           # rad/s, largest joint speed from the previous computed input (NaN: unknown)
+bool joint_speed_implausible  # joint_speed above the node's max_joint_speed (a glitch or a gap: no arm moves so fast)
 
 # ---- the polytope of face_planes ------------------------------------------------------------
 builtin_interfaces/Time polytope_stamp  # the input stamp it was computed for (zero: no polytope yet)

@@ -28,6 +28,7 @@ uint8 STATUS_STAMP_DROPPED=9  # not computed: stamp older than an already accept
 uint8 STATUS_INTERNAL_ERROR=10 # not computed: unexpected error in the node (see status_text and the log)
 uint8 STATUS_POSE_STALE=11     # not computed: no thorax pose within pose_timeout at or before the stamp
 uint8 STATUS_POSE_INVALID=12   # not computed: the thorax pose for the stamp is invalid (reason in status_text)
+uint8 STATUS_INPUT_STALE=13    # (on wfs_msgs/WrenchCapacity only) no joint state for longer than input_timeout
 # Only STATUS_OK, STATUS_ITERATION_CAP and STATUS_INPUT_CLAMPED carry a polytope; every other
 # status has empty geometry and NaN capacities.
 uint8 status                  # one of the STATUS_* codes above

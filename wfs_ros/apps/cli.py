@@ -1,4 +1,4 @@
-"""``wfs`` command line: matrices, capacity, study, bag, param.  Degrees only here, at the edge."""
+"""``wfs`` command line: matrices, capacity, study, bag, param, lifecycle.  Degrees only here, at the edge."""
 
 from __future__ import annotations
 
@@ -304,11 +304,13 @@ def build_parser() -> argparse.ArgumentParser:
     gb.add_argument("--workers", type=int, help="sampling processes (default: the CPUs available)")
     gb.add_argument("--no-progress", action="store_true")
     gb.set_defaults(func=cmd_surrogate)
+    from .lifecycle_client import add_parser as add_lifecycle_parser
     from .params_client import add_parser as add_param_parser
     from .playback.answers import add_parser as add_bag_parser
 
     add_bag_parser(sub)
     add_param_parser(sub)
+    add_lifecycle_parser(sub)
     return p
 
 

@@ -16,6 +16,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from .service_client import ServiceClient, ServiceError
+
 __all__ = ["ParamClient", "ParamSnapshot", "ParamError", "main", "python_value", "parse_value"]
 
 TYPE_NAMES = {
@@ -32,7 +34,7 @@ TYPE_NAMES = {
 }
 
 
-class ParamError(RuntimeError):
+class ParamError(ServiceError):
     """The node's parameter services are not there or did not answer in time."""
 
 
@@ -141,48 +143,12 @@ class ParamSnapshot:
         return True
 
 
-class ParamClient:
+class ParamClient(ServiceClient):
     """Blocking parameter calls to ``node_name`` from a node of its own (own context, ``domain``:
     default the environment's ``ROS_DOMAIN_ID``)."""
 
-    def __init__(self, node_name: str, timeout_s: float = 5.0, domain: int | None = None):
-        import os
-
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from ..ros.dds import loopback_profile
-
-        self.node_name = node_name if node_name.startswith("/") else "/" + node_name
-        self.timeout_s = float(timeout_s)
-        self.ctx = rclpy.Context()
-        with loopback_profile(os.environ):  # the node's DDS policy (this host only unless asked)
-            rclpy.init(context=self.ctx, domain_id=domain)
-            self.node = rclpy.create_node("wfs_param_client", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self._clients: dict[str, Any] = {}
-
-    def _call(self, srv_type, what: str, request):
-        client = self._clients.get(what)
-        if client is None:
-            client = self._clients[what] = self.node.create_client(srv_type, _service(self.node_name, what))
-        deadline = time.monotonic() + self.timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise ParamError(
-                    f"no parameter service {client.srv_name} after {self.timeout_s:g} s "
-                    "(is the node running, in this ROS_DOMAIN_ID?)"
-                )
-            self.executor.spin_once(timeout_sec=0.05)
-        fut, sent = client.call_async(request), time.monotonic()
-        while not fut.done():
-            if time.monotonic() > deadline:
-                raise ParamError(f"{client.srv_name} did not answer within {self.timeout_s:g} s")
-            if time.monotonic() - sent > 1.0:  # a response lost while the endpoints matched: ask again
-                fut, sent = client.call_async(request), time.monotonic()
-            self.executor.spin_once(timeout_sec=0.05)
-        return fut.result()
+    error = ParamError
+    client_name = "wfs_param_client"
 
     def list(self) -> list[str]:
         from rcl_interfaces.srv import ListParameters
@@ -224,11 +190,6 @@ class ParamClient:
         )
         r = res.results[0]
         return bool(r.successful), str(r.reason)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.ctx.try_shutdown()
 
 
 def add_parser(sub) -> None:

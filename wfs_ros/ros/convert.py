@@ -144,6 +144,7 @@ def status_only_capacity(
     m.status_text = str(text)
     m.tolerance_reached = math.nan
     m.compute_time = math.nan
+    m.input_age = m.joint_speed = math.nan  # set by the node when it knows them
     m.polytope_status = Status.ITERATION_CAP.code  # no polytope: zero polytope_stamp, no face planes
     m.hand_position.x, m.hand_position.y, m.hand_position.z = _NAN3
     m.gh_jrf.x, m.gh_jrf.y, m.gh_jrf.z = _NAN3

@@ -55,6 +55,7 @@ from .convert import (
     wfs_message,
 )
 from .frames import OutputFrame, PoseBuffer, express, resolve
+from .input_checks import JointSpeed
 from .inputs import Decision, InputPipeline, LatestSlot
 from .param_table import RuntimeConfig
 from .stamps import DUPLICATE, stamp_to_ns
@@ -141,10 +142,28 @@ class Job:
     t_in: float  # perf_counter at the decision's start
     trace: TraceRow | None = None  # set by stage 1 when the node traces its stages
     latency_s: float | None = None  # s from the input's callback to its capacity answer (stage 1)
+    joint_speed: float = math.nan  # rad/s from the previous computed input
+    implausible: bool = False  # joint_speed above max_joint_speed
 
     @property
     def clamped(self) -> bool:
         return self.decision.status == Status.INPUT_CLAMPED
+
+    @property
+    def note(self) -> str:
+        """The decision's notes, and the implausible joint speed."""
+        if not self.implausible:
+            return self.decision.reason
+        text = f"implausible joint speed {self.joint_speed:.1f} rad/s ({math.degrees(self.joint_speed):.0f} deg/s)"
+        return f"{self.decision.reason}; {text}" if self.decision.reason else text
+
+
+def input_age(item: Item | None, stamp_ns: int) -> float:
+    """s from the input's stamp to now on the node clock (its clock at the callback plus the
+    time since); NaN without an input or a stamp."""
+    if item is None or stamp_ns <= 0:
+        return math.nan
+    return (item.recv_clock_ns - stamp_ns) * 1e-9 + (time.monotonic() - item.recv_mono)
 
 
 class CycleWorker:
@@ -180,6 +199,7 @@ class CycleWorker:
         self.model_name = model_name
         self.poses = poses  # the streamed thorax poses (None: fixed pose or no base frame)
         self.slot = LatestSlot()
+        self.speeds = JointSpeed()
         self._poll = poll
         self._lock = threading.Lock()  # guards _config and latest
         self._config = config
@@ -260,6 +280,29 @@ class CycleWorker:
             except Exception as exc:  # noqa: BLE001 - one bad input never stops the answers to the others
                 self.log.error(f"superseded answer: {type(exc).__name__}: {exc}")
 
+    def answer_stale(self, clock_ns: int, age_s: float, text: str) -> None:
+        """A ``STATUS_INPUT_STALE`` message on ``~/capacity``, stamped ``clock_ns`` (the node
+        clock), ``age_s`` since the newest input's stamp: not an answer to an input (not in the
+        accounting); never raises."""
+        try:
+            cap = copy.copy(self._templates(self.config)[0])
+            cap.header = Header(stamp=time_msg(clock_ns), frame_id=cap.header.frame_id)
+            cap.status, cap.status_text, cap.input_age = Status.INPUT_STALE.code, str(text), float(age_s)
+            self.out.capacity.publish(cap)
+            self.stats.count(Count.INPUT_STALE_SENT)
+        except Exception as exc:  # noqa: BLE001 - the loop never dies
+            self.log.error(f"input stale answer: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
+
+    def discard_waiting(self) -> int:
+        """A pending polytope's outputs, then every waiting input counted as not answered (a
+        managed node leaving the active state); returns how many."""
+        self.finish_pending()
+        superseded, latest = self.slot.take()
+        items = superseded + ([latest] if latest is not None else [])
+        for _item in items:
+            self.stats.on_not_answered(Count.INACTIVE_NOT_ANSWERED)
+        return len(items)
+
     def close(self) -> None:
         """After the last cycle: a pending polytope's outputs, then the stage trace (``stage_trace``)."""
         self.finish_pending()
@@ -316,6 +359,7 @@ class CycleWorker:
         if not wfs_only:
             cap = copy.copy(cap_t)  # shares the template's (never modified) arrays; own header
             cap.header, cap.status, cap.status_text = header, code, str(text)
+            cap.input_age = input_age(item, stamp_ns)
             self.out.capacity.publish(cap)
         if self.out.wfs.get_subscription_count():
             if q is None:
@@ -387,7 +431,15 @@ class CycleWorker:
                 self._status(stamp, pose.status, pose.reason, cfg, item, q=d.q, clear_marker=True)
                 self.log.warning(f"cycle {stamp}: {pose.status}: {pose.reason}", throttle_duration_sec=5.0)
                 return None
-            return Job(item, stamp, d, pose.frame, t_in)
+            speed = self.speeds.update(stamp, d.q)
+            implausible = cfg.max_joint_speed > 0 and speed > cfg.max_joint_speed
+            if implausible:
+                self.stats.count(Count.IMPLAUSIBLE_JOINT_SPEED)
+                self.log.warning(
+                    f"cycle {stamp}: joint speed {speed:.1f} rad/s above max_joint_speed {cfg.max_joint_speed:g} rad/s",
+                    throttle_duration_sec=5.0,
+                )
+            return Job(item, stamp, d, pose.frame, t_in, joint_speed=speed, implausible=implausible)
         except Exception as exc:  # noqa: BLE001 - one answer even when something unexpected happens
             self._failed(stamp, cfg, item, exc, answered=False)
             return None
@@ -439,11 +491,13 @@ class CycleWorker:
                 directions=cfg.directions,
                 polytope=self._faces,
                 clamped=job.clamped,
-                note=job.decision.reason,
+                note=job.note,
                 force=out.force,
                 force_text=force_text,
             )
+            cap.joint_speed, cap.joint_speed_implausible = job.joint_speed, job.implausible
             w_m = time.time_ns()
+            cap.input_age = input_age(item, stamp)
             self.out.capacity.publish(cap)
             answered = True
             w_p = time.time_ns()
@@ -566,7 +620,7 @@ class CycleWorker:
                         options=cfg.options,
                         directions=cfg.directions,
                         clamped=job.clamped,
-                        note=job.decision.reason,
+                        note=job.note,
                     )
                 )
             if row is not None and self.trace is not None:

@@ -1,9 +1,12 @@
 """The node's ``/diagnostics`` status: rates, latency, accounting, stage times and counts.
 
-Level: ERROR for a new internal error since the last report, WARN for any other new problem
+Level: ERROR for a new internal error since the last report or while inputs have stopped for
+longer than ``input_timeout``, WARN for any other new problem
 answer (:data:`BAD_STATUSES`) or new inputs that were not answered because their stamps had
 been answered already (a bag replayed with its recorded stamps: the message says to use
-``wfs_play --restamp``), OK otherwise.
+``wfs_play --restamp``), OK otherwise.  A managed node that is not active says so (WARN, with
+the inputs it took and did not answer); before it is configured :func:`state_status` says its
+lifecycle state (ERROR with the reason after a failed transition).
 """
 
 from __future__ import annotations
@@ -47,7 +50,9 @@ class Diagnostics:
         self.stats, self.rerun = stats, rerun
         self._last: dict = {}
 
-    def status(self) -> DiagnosticStatus:
+    def status(self, not_answering: str = "", stale_s: float | None = None) -> DiagnosticStatus:
+        """``not_answering``: why inputs get no answer now ('' = they do), e.g. 'inactive';
+        ``stale_s``: s without inputs when they stopped for longer than ``input_timeout`` (ERROR)."""
         s = self.stats.snapshot()
         counts = s["counts"]
         new_bad = {k: counts.get(k, 0) - self._last.get(k, 0) for k in BAD_STATUSES}
@@ -64,6 +69,13 @@ class Diagnostics:
             f"in {s['input_rate_hz']:.1f} Hz, out {s['output_rate_hz']:.1f} Hz, latency p50 "
             f"{_ms(s['latency_p50_s'])} ms p99 {_ms(s['latency_p99_s'])} ms"
         )
+        if stale_s is not None:
+            st.level = DiagnosticStatus.ERROR
+            st.message = f"inputs stopped: no joint state for {stale_s:.2f} s (answers are input_stale); " + st.message
+        if not_answering:
+            st.level = max(st.level, DiagnosticStatus.WARN)
+            n = counts.get(Count.INACTIVE_NOT_ANSWERED, 0)
+            st.message = f"{not_answering}: inputs are not answered ({n} taken unanswered so far); " + st.message
         if any(new_bad.values()):
             st.message += "; new problems: " + ", ".join(f"{k}={n}" for k, n in new_bad.items() if n)
         if new_dup:
@@ -100,7 +112,17 @@ class Diagnostics:
         st.values = [KeyValue(key=k, value=v) for k, v in kv]
         return st
 
-    def message(self, stamp) -> DiagnosticArray:
-        arr = DiagnosticArray(status=[self.status()])
+    def message(self, stamp, not_answering: str = "", stale_s: float | None = None) -> DiagnosticArray:
+        arr = DiagnosticArray(status=[self.status(not_answering, stale_s)])
         arr.header.stamp = stamp
         return arr
+
+
+def state_status(name: str, stamp, state: str, reason: str = "") -> DiagnosticArray:
+    """A managed node's ``/diagnostics`` while it has no model: its lifecycle ``state`` (WARN:
+    inputs are not answered), ERROR with ``reason`` when the last transition failed."""
+    level = DiagnosticStatus.ERROR if reason else DiagnosticStatus.WARN
+    text = f"{state}: inputs are not answered" + (f"; last transition failed: {reason}" if reason else "")
+    arr = DiagnosticArray(status=[DiagnosticStatus(name=name, level=level, message=text, hardware_id="")])
+    arr.header.stamp = stamp
+    return arr

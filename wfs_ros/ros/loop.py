@@ -3,7 +3,10 @@
 :func:`spin` (called by :func:`wfs_ros.ros.node.main`) alternates the executor's ready callbacks
 with the cycles, so the computation and the ROS work never run at the same time; :func:`take`
 empties a subscription's queue directly (the executor takes one message per subscription per
-wait, ~0.3 ms of Python each: too slow for 1 kHz input).
+wait, ~0.3 ms of Python each: too slow for 1 kHz input).  rclpy has no public take: :func:`take`
+uses ``Subscription.handle.take_message`` as rclpy's own executor and ``wait_for_message`` do;
+:func:`check_take_api` refuses to start on an rclpy without it (the tested release is pinned in
+requirements.txt, :data:`TESTED_RCLPY`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,35 @@ if TYPE_CHECKING:
 
 #: s: the longest the service, timer and parameter callbacks wait while inputs are due back to back
 READY_PERIOD_S = 0.05
+#: the rclpy release :func:`take` is tested with (requirements.txt pins it)
+TESTED_RCLPY = "7.1.6"
+
+
+def rclpy_version() -> str:
+    """The installed rclpy's version ('unknown' when no distribution says it, e.g. a source build)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    for dist in ("ros-jazzy-rclpy", "rclpy"):
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            continue
+    return "unknown"
+
+
+def check_take_api(sub) -> str:
+    """Raises RuntimeError (with the installed and the tested versions) when ``sub``'s handle
+    cannot take messages as :func:`take` does; returns a warning text ('' if none) when rclpy is
+    not the tested release."""
+    found = rclpy_version()
+    if not callable(getattr(sub.handle, "take_message", None)):
+        raise RuntimeError(
+            f"this rclpy ({found}) has no Subscription.handle.take_message, which the node uses to take its "
+            f"inputs; it is tested with rclpy {TESTED_RCLPY} (requirements.txt)"
+        )
+    if found != TESTED_RCLPY:
+        return f"rclpy {found} is not the tested release {TESTED_RCLPY}: the input path uses its non-public take"
+    return ""
 
 
 def take(sub, callback, logger, limit: int | None = None) -> int:

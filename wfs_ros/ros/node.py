@@ -35,33 +35,55 @@ from ..conventions import Status
 from ..core.engine import CapacityEngine
 from ..core.threads import set_lp_threads
 from . import endpoints, param_table, params, startup
-from .cycle import CycleWorker, Item, StageTrace
+from .cycle import CycleWorker, Item, StageTrace, stamp_of
 from .dds import loopback_profile
 from .diagnostics import Diagnostics
 from .frames import PoseBuffer
+from .input_checks import InputWatch
 from .inputs import CopyFilter, InputPipeline
 from .joints import JointMapper, parse_joint_map
-from .loop import spin, take
+from .loop import check_take_api, spin, take
 from .param_table import StartupError
 from .service import answer_max_force
 from .stamps import StampGate
 from .stats import Count, NodeStats
 from .wrench import WrenchBuffer
 
+#: s: how often the node checks whether inputs stopped for longer than ``input_timeout`` (and,
+#: while they have, publishes a STATUS_INPUT_STALE message)
+INPUT_TIMEOUT_CHECK_S = 0.25
 
-class WFSNode(Node):
-    """Parameters -> model and engine -> worker and endpoints; the callbacks only hand off or
-    answer.  Raises :class:`StartupError` on bad parameters or a bad model."""
 
-    def __init__(self, node_name: str = "wfs_node", argv: list | None = None, **kwargs):
-        """``argv``: the process' command line, to check that every ``-p NAME:=VALUE`` was applied."""
-        super().__init__(node_name, automatically_declare_parameters_from_overrides=True, **kwargs)
+class WFSNodeBase:
+    """The node's wiring, shared by :class:`WFSNode` and the managed node (:mod:`.managed`), on an
+    rclpy ``Node`` (a subclass also derives from one): :meth:`declare` the parameters,
+    :meth:`build` parameters -> model and engine -> worker and endpoints, :meth:`release` them;
+    the callbacks only hand off or answer.  ``answering`` False: inputs are taken and counted,
+    not answered."""
+
+    answering = True
+
+    def declare(self, node_name: str, argv: list | None) -> None:
+        """The parameter table; :class:`StartupError` for a ``-p NAME:=VALUE`` of ``argv`` (the
+        process' command line) that was not applied."""
         self.worker = self.sink = self.rerun = None
+        self.pub_diag = self.timer = None
+        self.sub = self.sub_best_effort = self.sub_wrench = self.sub_pose = None
+        self.diagnostics = None
+        self.watch = InputWatch()
+        self.node_name = node_name
         self._closed = False
+        self._entities: list = []  # what build() created on the node: destroyed by release()
         params.declare(self)
         params.check_command_line(self, argv, node_name)
-        v = params.values(self)
         self.fqn = self.get_fully_qualified_name()
+
+    def build(self) -> None:
+        """Model, engine, warm-up, worker, endpoints from the current parameter values; raises
+        :class:`StartupError` on bad parameters or a bad model."""
+        node_name = self.node_name
+        self._closed = False
+        v = params.values(self)
         self.side = str(v["side"])
         try:
             cfg = param_table.build_runtime_config(v, self.fqn)
@@ -96,7 +118,10 @@ class WFSNode(Node):
         self.warmup_s = startup.warm_up((self.engine, free_engine), self.model, self.model_name, cfg, self.get_logger())
         outputs = endpoints.create_outputs(self, v)
         self.pub_capacity, self.pub_wfs = outputs.capacity, outputs.wfs
-        self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], endpoints.reliable(10))
+        self._entities += [outputs.capacity, outputs.wfs, outputs.marker, outputs.jrf]
+        if self.pub_diag is None:  # the managed node has its own, for every state
+            self.pub_diag = self.create_publisher(DiagnosticArray, v["diagnostics_topic"], endpoints.reliable(10))
+            self._entities.append(self.pub_diag)
         wrench_topic = str(v["hand_wrench_topic"]).strip()
         self.wrenches = WrenchBuffer(self.resolve_topic_name(wrench_topic)) if wrench_topic else None
         self.poses = self.sub_pose = None
@@ -127,12 +152,22 @@ class WFSNode(Node):
         self.sub, self.sub_best_effort = endpoints.create_input(
             self, v["input_topic"], self._on_joint_state, int(v["qos_depth"])
         )
+        try:
+            note = check_take_api(self.sub)
+        except RuntimeError as exc:
+            raise StartupError(str(exc)) from exc
+        if note:
+            self.get_logger().warning(note)
         self.sub_wrench = None
         if self.wrenches is not None:
             self.sub_wrench = endpoints.create_best_effort_input(self, WrenchStamped, wrench_topic, self._on_wrench)
         self.srv = self.create_service(MaxForce, v["service_name"], self._on_max_force)
-        self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._entities += [self.sub_pose, self.sub, self.sub_best_effort, self.sub_wrench, self.srv]
+        if self.timer is None:
+            self.timer = self.create_timer(float(v["diagnostics_period"]), self._on_diagnostics)
+            self._entities.append(self.timer)
+        self.watch.restart()
+        self._entities.append(self.create_timer(INPUT_TIMEOUT_CHECK_S, self._on_input_timeout))
         o, q = cfg.options, endpoints.qos_text
         self.get_logger().info(
             f"model {self.model_name} ({len(getattr(self.model, 'muscles', ()))} muscles); constraints "
@@ -169,11 +204,16 @@ class WFSNode(Node):
         try:
             if info is not None and self.copies.seen(info):
                 return  # the same message from a reliable publisher through the other subscription
+            self.stats.on_receive()
+            if not self.answering:
+                self.stats.on_not_answered(Count.INACTIVE_NOT_ANSWERED)
+                return
             if isinstance(msg, bytes):  # DDS matched its type: a JointState
                 msg = deserialize_message(msg, JointState)
-            self.stats.on_receive()
             dds = int(info.get("received_timestamp", 0)) if info is not None else 0
-            self.worker.put(Item(msg, time.monotonic(), self.get_clock().now().nanoseconds, dds))
+            item = Item(msg, time.monotonic(), self.get_clock().now().nanoseconds, dds)
+            self.watch.on_input(stamp_of(item), item.recv_mono)
+            self.worker.put(item)
         except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"joint state callback: {type(exc).__name__}: {exc}")
 
@@ -199,6 +239,9 @@ class WFSNode(Node):
             self.get_logger().error(f"hand wrench callback: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
 
     def _on_set_parameters(self, changed):
+        if self.worker is None or not any(p.name in param_table.BY_NAME for p in changed):
+            # not built (a managed node before configure: checked by build()), or rclpy's own (QoS overrides)
+            return SetParametersResult(successful=True, reason="")
         try:
             cfg = param_table.changed_config(params.values(self), changed, self.fqn)
         except Exception as exc:  # noqa: BLE001 - any invalid value: refused with the reason
@@ -214,9 +257,32 @@ class WFSNode(Node):
             self.get_logger().error(f"max_force: {response.message}")
         return response
 
+    def _on_input_timeout(self) -> None:
+        """While answering and inputs stopped for longer than ``input_timeout``: one
+        STATUS_INPUT_STALE message on ``~/capacity``."""
+        try:
+            timeout = self.worker.config.input_timeout_s
+            if not self.answering or not self.watch.stale(timeout):
+                return
+            now = self.get_clock().now().nanoseconds
+            silent = self.watch.silent_for()
+            self.worker.answer_stale(
+                now,
+                self.watch.input_age(now),
+                f"no joint state for {silent:.2f} s (input_timeout {timeout:g} s): the last capacity is out of date",
+            )
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
+            self.get_logger().error(f"input timeout: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
+
+    def stale_for(self) -> float | None:
+        """s without inputs while they count as stopped (answering, beyond ``input_timeout``), else None."""
+        if self.answering and self.worker is not None and self.watch.stale(self.worker.config.input_timeout_s):
+            return self.watch.silent_for()
+        return None
+
     def _on_diagnostics(self) -> None:
         try:
-            self.pub_diag.publish(self.diagnostics.message(self.get_clock().now().to_msg()))
+            self.pub_diag.publish(self.diagnostics.message(self.get_clock().now().to_msg(), stale_s=self.stale_for()))
         except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"diagnostics: {type(exc).__name__}: {exc}", throttle_duration_sec=10.0)
 
@@ -229,7 +295,9 @@ class WFSNode(Node):
         running input subscription)."""
         self.stats.on_receive()
         now = self.get_clock().now().nanoseconds if recv_clock_ns is None else int(recv_clock_ns)
-        self.worker.cycle([], Item(msg, time.monotonic(), now))
+        item = Item(msg, time.monotonic(), now)
+        self.watch.on_input(stamp_of(item), item.recv_mono)
+        self.worker.cycle([], item)
 
     def close(self) -> None:
         """Close the cycles (stage trace), log the pending rerun cycle and flush the sink (idempotent)."""
@@ -246,19 +314,63 @@ class WFSNode(Node):
         except Exception as exc:  # noqa: BLE001 - the node never dies on a message or a callback
             self.get_logger().error(f"rerun close: {exc}")
 
+    def release(self) -> None:
+        """:meth:`close`, then destroy every endpoint :meth:`build` created and drop the model,
+        the engines and the worker (after a failed build too): :meth:`build` may run again."""
+        self.close()
+        destroy = {
+            "Publisher": self.destroy_publisher,
+            "Subscription": self.destroy_subscription,
+            "Service": self.destroy_service,
+            "Timer": self.destroy_timer,
+        }
+        for entity in self._entities:
+            if entity is not None:
+                destroy[type(entity).__name__](entity)
+        if self.pub_diag in self._entities:
+            self.pub_diag = None
+        if self.timer in self._entities:
+            self.timer = None
+        self._entities = []
+        self.sub = self.sub_best_effort = self.sub_wrench = self.sub_pose = None
+        self.worker = self.sink = self.rerun = None
+        self.engine = self.model = self.mapper = self.diagnostics = None
 
-def _error(text: str) -> None:
-    print(f"wfs_node: error: {text}", file=sys.stderr, flush=True)
+
+class WFSNode(WFSNodeBase, Node):
+    """``wfs_node``: built and answering from its creation.  Raises :class:`StartupError` on bad
+    parameters or a bad model."""
+
+    def __init__(self, node_name: str = "wfs_node", argv: list | None = None, **kwargs):
+        """``argv``: the process' command line, to check that every ``-p NAME:=VALUE`` was applied."""
+        Node.__init__(self, node_name, automatically_declare_parameters_from_overrides=True, **kwargs)
+        self.declare(node_name, argv)
+        self.build()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+
+def _error(prog: str, text: str) -> None:
+    print(f"{prog}: error: {text}", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:
-    """``wfs_node``: init, spin, shutdown.  Exit code 0, 2 on a startup error, 130 if interrupted
-    while loading the model.
+    """``wfs_node``: :func:`run_node` with :class:`WFSNode` and :func:`.loop.spin`."""
+    return run_node(
+        WFSNode,
+        lambda executor, node, stop: spin(executor, node.worker, node.take_inputs, node.take_wrenches, stop=stop),
+        argv,
+        "wfs_node",
+    )
 
-    SIGINT and SIGTERM only ask :func:`spin` to return (within ``idle_timeout`` or the cycle
-    under way); the context is then shut down on this thread, after the node.  rclpy's own
-    handler would shut the context down from its signal thread while this thread is inside rcl
-    (waiting, taking, publishing)."""
+
+def run_node(node_class, loop, argv, prog: str) -> int:
+    """Init, ``loop(executor, node, stop)``, shutdown.  Exit code 0, 2 on a startup error, 130 if
+    interrupted while loading the model.
+
+    SIGINT and SIGTERM only set ``stop`` (a threading.Event), on which ``loop`` returns (within
+    its idle timeout or the cycle under way); the context is then shut down on this thread,
+    after the node.  rclpy's own handler would shut the context down from its signal thread
+    while this thread is inside rcl (waiting, taking, publishing)."""
     enable_crash_tracebacks()
     argv = list(sys.argv if argv is None else argv)
     limit_blas_threads()
@@ -268,13 +380,14 @@ def main(argv=None) -> int:
         except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
             lines = str(exc).strip().splitlines()
             _error(
-                f"cannot initialise ROS (command line / parameter file): {lines[0] if lines else type(exc).__name__}"
+                prog,
+                f"cannot initialise ROS (command line / parameter file): {lines[0] if lines else type(exc).__name__}",
             )
             return 2
         try:
-            node = WFSNode(argv=argv)
+            node = node_class(argv=argv)
         except StartupError as exc:
-            _error(str(exc))
+            _error(prog, str(exc))
             rclpy.try_shutdown()
             return 2
         except KeyboardInterrupt:
@@ -287,7 +400,7 @@ def main(argv=None) -> int:
     previous = {s: signal.signal(s, lambda _signum, _frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     rc = 0
     try:
-        spin(executor, node.worker, node.take_inputs, node.take_wrenches, stop=stop)
+        loop(executor, node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -297,7 +410,7 @@ def main(argv=None) -> int:
             try:
                 step()
             except Exception as exc:  # noqa: BLE001 - report, keep shutting down
-                print(f"wfs_node: shutdown: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+                print(f"{prog}: shutdown: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
                 rc = 1
     return rc
 

@@ -31,6 +31,10 @@ QOS_DEPTH = 1000
 SIDES = tuple(SIDE_SUFFIX)
 IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # x y z qx qy qz qw
 POSE_TIMEOUT_S = 0.1
+#: s: no input timeout (inputs that stop are not reported on ~/capacity) unless set
+INPUT_TIMEOUT_S = 0.0
+#: rad/s: 2000 deg/s, beyond any human joint's speed
+MAX_JOINT_SPEED = float(np.radians(2000.0))
 #: the thorax frame's id when the parameter frame_id is '': ``<node namespace and name>/thorax``
 THORAX_FRAME_SUFFIX = "thorax"
 
@@ -202,6 +206,22 @@ PARAMETERS: tuple[Param, ...] = (
         (0.0, 3600.0),
     ),
     Param(
+        "input_timeout",
+        INPUT_TIMEOUT_S,
+        "inputs that stop for longer than this (s) make the node publish STATUS_INPUT_STALE answers on "
+        "~/capacity (several per second, stamped with the node clock) and /diagnostics go to ERROR, until "
+        "inputs come again (0 = off)",
+        (0.0, 3600.0),
+    ),
+    Param(
+        "max_joint_speed",
+        MAX_JOINT_SPEED,
+        "a joint speed (rad/s) between two computed inputs above this is implausible (default 2000 deg/s, "
+        "faster than any human joint): the answer carries joint_speed_implausible and says so in "
+        "status_text (0 = off)",
+        (0.0, 1e6),
+    ),
+    Param(
         "hand_wrench_topic",
         "",
         "geometry_msgs/WrenchStamped of the force the hand applies (frame_id: the thorax frame or base_frame); "
@@ -321,6 +341,8 @@ class RuntimeConfig:
     pose_timeout_s: float = POSE_TIMEOUT_S
     thorax_frame_id: str = ""
     wrench_tolerance_s: float = WRENCH_TOLERANCE_S
+    input_timeout_s: float = INPUT_TIMEOUT_S
+    max_joint_speed: float = MAX_JOINT_SPEED  # rad/s, 0 = off
 
     @property
     def jrf_direction(self) -> np.ndarray:
@@ -380,6 +402,8 @@ def build_runtime_config(v: dict, node_name: str = "/wfs_node") -> RuntimeConfig
         pose_timeout_s=float(v.get("pose_timeout", POSE_TIMEOUT_S)),
         thorax_frame_id=thorax_id,
         wrench_tolerance_s=float(v["hand_wrench_tolerance"]),
+        input_timeout_s=float(v.get("input_timeout", INPUT_TIMEOUT_S)),
+        max_joint_speed=float(v.get("max_joint_speed", MAX_JOINT_SPEED)),
     )
 
 

@@ -2,7 +2,8 @@
 
 Accounting (:class:`NodeStats`): every received message ends as exactly one of *answered*
 (one WrenchFeasibleSet with its stamp, whatever the status) or *not answered* (a duplicate
-stamp: counted as :attr:`Count.DUPLICATE_NOT_ANSWERED`); ``in_flight = received - answered -
+stamp: counted as :attr:`Count.DUPLICATE_NOT_ANSWERED`; taken by a managed node that is not
+active: :attr:`Count.INACTIVE_NOT_ANSWERED`); ``in_flight = received - answered -
 not_answered`` is what the node holds (0 when idle).  Memory is bounded: the slot holds what
 arrived during one cycle, the gate remembers ``memory`` stamps (8 bytes each), the windows are fixed-size.
 """
@@ -27,6 +28,7 @@ class Count(StrEnum):
     ``Status``); the diagnostics report each as ``count_<name>``."""
 
     DUPLICATE_NOT_ANSWERED = "duplicate_not_answered"  # inputs whose stamp was answered already
+    INACTIVE_NOT_ANSWERED = "inactive_not_answered"  # inputs taken while a managed node was not active
     FUTURE_STAMP = "future_stamp"  # inputs stamped more than future_stamp_tolerance ahead of the node clock
     COLD_RESTART = "cold_restart"  # a failed cycle: the next one starts cold with a new LP backend
     FORCE_NOT_MATCHED = "force_not_matched"  # no hand wrench matched to the cycle's joint state
@@ -36,6 +38,8 @@ class Count(StrEnum):
     POLYTOPE_FINAL = "polytope_final"  # polytopes refined to the tolerance (or failed: their status)
     POLYTOPE_BUDGET_CUT = "polytope_budget_cut"  # polytopes cut by the time budget
     POLYTOPE_PREEMPTED = "polytope_preempted"  # polytopes cut because a newer input was due
+    INPUT_STALE_SENT = "input_stale_sent"  # STATUS_INPUT_STALE messages (inputs stopped longer than input_timeout)
+    IMPLAUSIBLE_JOINT_SPEED = "implausible_joint_speed"  # computed inputs faster than max_joint_speed
 
 
 def force_count(status: ForceStatus) -> str:
@@ -78,7 +82,7 @@ class NodeStats:
             self.counts[status] = self.counts.get(status, 0) + n
 
     def on_not_answered(self, reason: str) -> None:
-        """A received message that gets no answer (a duplicate stamp)."""
+        """A received message that gets no answer (a duplicate stamp, an inactive managed node)."""
         with self._lock:
             self.not_answered += 1
             self.counts[reason] = self.counts.get(reason, 0) + 1
