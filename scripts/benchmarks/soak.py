@@ -85,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Collector(SpinningNode):
+class Collector(SpinningNode):
     """Inputs, answers and the node's diagnostics, counted in this process (own context)."""
 
     def __init__(self, domain: int):
@@ -171,7 +171,7 @@ def run(args) -> dict:
     )
     with open(log_path, "w") as log:
         node = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=str(REPO))
-    col = _Collector(args.domain_id)
+    col = Collector(args.domain_id)
     player = None
     rss: list[tuple[float, float]] = []  # (t since playback start, MB)
     sent = None

@@ -43,6 +43,7 @@ BAD_PARAMS = ["--ros-args", "--params-file", "/nonexistent/params.yaml"]
     "module, args",
     [
         ("wfs_ros.ros.node", ["wfs_node", *BAD_PARAMS]),
+        ("wfs_ros.ros.managed", ["wfs_managed_node", *BAD_PARAMS]),
         ("wfs_ros.apps.assist", ["wfs_assist", *BAD_PARAMS]),
         ("wfs_ros.apps.cli", ["--help"]),
         ("wfs_ros.apps.demo", ["--help"]),

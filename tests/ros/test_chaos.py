@@ -1,0 +1,74 @@
+"""Shortened chaos soak: scripts/chaos.py for ~54 s of looped 100 Hz playback through the node
+process with a fault every ~5 s (each kind once: publisher restart, input pause, a reliable
+subscriber that freezes and dies, a CPU hog, valid and invalid runtime parameter changes).
+Asserts the script's verdict and, from its JSON summary: the node ran and exited 0, every input
+seen got exactly one answer, no answer without an input, the invalid parameter changes were
+refused, the input pause gave STATUS_INPUT_STALE messages.  The full soak:
+``.venv/bin/python scripts/chaos.py --minutes 30``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import domain_ids
+
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+(DOMAIN,) = domain_ids(1, 83, "WFS_TEST_CHAOS_DOMAIN_ID")
+
+pytest.importorskip("rclpy")
+pytest.importorskip("psutil")
+try:
+    import wfs_msgs.msg  # noqa: F401 - only checks that the messages are built
+except ModuleNotFoundError:
+    pytest.skip(f"wfs_msgs not built: run scripts/build_msgs.sh {sys.prefix}", allow_module_level=True)
+
+
+def test_chaos_short(tmp_path):
+    out = tmp_path / "chaos.json"
+    env = dict(os.environ, AMENT_PREFIX_PATH=os.environ.get("AMENT_PREFIX_PATH", sys.prefix))
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts" / "chaos.py"),
+            "--minutes",
+            "0.9",
+            "--fault-every",
+            "5",
+            "--warmup-s",
+            "6",
+            "--domain-id",
+            str(DOMAIN),
+            "--json",
+            str(out),
+            "--log",
+            str(tmp_path / "node.log"),
+        ],
+        env=env,
+        cwd=str(REPO),
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert out.is_file(), (p.stdout[-2000:], p.stderr[-3000:])
+    s = json.loads(out.read_text())
+    assert s["failures"] == [] and p.returncode == 0, (s["failures"], p.stderr[-3000:])
+    assert s["node_exit_code"] == 0
+    assert {f["fault"] for f in s["faults"]} == {
+        "player_restart",
+        "input_pause",
+        "subscriber_freeze_die",
+        "cpu_hog",
+        "params",
+    }
+    assert s["inputs_seen"] > 1000 and s["not_answered_once"] == 0 and s["answers_without_input"] == 0
+    assert s["invalid_params_refused"] == 2 and s["invalid_params_accepted"] == 0
+    assert s["input_stale_messages"] > 0
