@@ -25,6 +25,7 @@ from wfs_ros.conventions import COORDINATES
 from wfs_ros.ros.spinning import wait_until
 
 (DOMAIN,) = domain_ids(1, 97, "WFS_TEST_FRESHNESS_DOMAIN_ID")
+pytestmark = pytest.mark.dds  # an rclpy node in this process (own domain)
 TIMEOUT_S = 0.3  # the node's input_timeout here
 
 

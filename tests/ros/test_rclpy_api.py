@@ -25,6 +25,7 @@ def test_the_tested_release_is_pinned_and_installed():
     assert rclpy_version() == TESTED_RCLPY
 
 
+@pytest.mark.dds
 def test_take_api_on_a_real_subscription_and_a_clear_error_without_it():
     from sensor_msgs.msg import JointState
 
