@@ -6,8 +6,9 @@ available from active -> deactivate -> cleanup -> unconfigured (endpoints gone) 
 with bad parameters -> ErrorProcessing -> unconfigured (diagnostics ERROR with the reason) ->
 fixed -> configure -> activate -> shutdown -> finalized, and the process exits 0.  The
 transitions go through :class:`wfs_ros.apps.lifecycle_client.LifecycleClient` (what ``wfs
-lifecycle`` runs); the first and the last state are read with the ``wfs lifecycle`` command.
-Transition times are printed (``-s``), not asserted (scripts/benchmarks/bench_lifecycle.py).
+lifecycle`` runs); the first state is read with the ``wfs lifecycle`` command.  The node and the
+command get the loopback profile alone (no shared memory).  Transition times are printed
+(``-s``), not asserted (scripts/benchmarks/bench_lifecycle.py).
 """
 
 from __future__ import annotations
@@ -117,10 +118,17 @@ class Checker(SpinningNode):
         return bool(fut.result().results[0].successful)
 
 
-def _cli(domain: int, *args: str) -> subprocess.CompletedProcess:
+def _env(domain: int, tmp: Path) -> dict:
+    """The children's environment: the loopback profile alone (UDP on 127.0.0.1, no shared memory)."""
+    from wfs_ros.ros.dds import loopback_env
+
+    return loopback_env(process_env(domain), tmp)
+
+
+def _cli(domain: int, tmp: Path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "wfs_ros.apps.cli", "lifecycle", *args],
-        env=process_env(domain),
+        env=_env(domain, tmp),
         capture_output=True,
         text=True,
         timeout=120,
@@ -136,7 +144,7 @@ def test_every_transition_on_one_managed_node(tmp_path):
     log = open(tmp_path / "managed.log", "w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "wfs_ros.ros.managed", "--ros-args", "--params-file", str(CONFIG)],
-        env=process_env(DOMAIN),
+        env=_env(DOMAIN, tmp_path),
         stdout=log,
         stderr=subprocess.STDOUT,
         cwd=str(REPO),
@@ -164,7 +172,7 @@ def test_every_transition_on_one_managed_node(tmp_path):
 
     try:
         wait_until(lambda: chk.set_params.service_is_ready(), TIMEOUT, "the node's services", proc)
-        cli = _cli(DOMAIN, "get", "/wfs_node")
+        cli = _cli(DOMAIN, tmp_path, "get", "/wfs_node")
         assert (cli.returncode, cli.stdout.strip()) == (0, "unconfigured"), cli.stderr[-2000:]
         n = len(chk.diags)
         wait_until(lambda: chk.diag_after(n, "unconfigured: inputs are not answered") is not None, TIMEOUT, "diag")
