@@ -75,9 +75,16 @@ def _add_model_args(p):
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _warn_guard(state) -> None:
+    """The model's non-physical entries the guard repaired (models/guard.py), on stderr."""
+    for text in state.guard_issues:
+        print(f"warning: non-physical model entry repaired: {text}", file=sys.stderr)
+
+
 def cmd_matrices(args) -> int:
     model = _load(args)
     state = model.state(_posture(args, model))
+    _warn_guard(state)
     out = state.to_json_dict()
     if args.json:
         print(json.dumps(out))
@@ -95,6 +102,7 @@ def cmd_capacity(args) -> int:
 
     model = _load(args)
     state = model.state(_posture(args, model))
+    _warn_guard(state)
     try:
         opts = WFSOptions(
             constraints=args.constraints,

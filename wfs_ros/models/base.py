@@ -51,6 +51,10 @@ class ArmState:
     #: (3,) N: gravity force on the humerus-and-distal chain; it loads the GH joint
     #: (F_H/S = C_JRF t + F_EXT + weight_distal) when the gravity-aware WFS is on.
     weight_distal: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: (m,) m: musculotendon path lengths (empty if the backend does not give them)
+    lengths: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: what :func:`~wfs_ros.models.guard.guard_state` found non-physical and how it was repaired
+    guard_issues: tuple[str, ...] = ()
 
     @property
     def n_muscles(self) -> int:
@@ -72,6 +76,7 @@ class ArmState:
             "gh_center": self.gh_center.tolist(),
             "hand": self.hand.tolist(),
             "tau_bias": self.tau_bias.tolist(),
+            "guard_issues": list(self.guard_issues),
         }
 
 

@@ -66,6 +66,8 @@ def mirror_state(s: ArmState, plane_y: float, model_name: str | None = None) -> 
         skeleton={k: mirror_points(v, plane_y) for k, v in s.skeleton.items()},
         model_name=s.model_name if model_name is None else model_name,
         weight_distal=mirror_vectors(s.weight_distal),
+        lengths=s.lengths,
+        guard_issues=s.guard_issues,
     )
 
 

@@ -26,8 +26,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..conventions import COORDINATES, N_COORDS
+from ..conventions import COORDINATES, N_COORDS, PAPER_POSTURES_DEG
 from .base import R_WORLD_FROM_OSIM, ArmModel, ArmState, ModelError
+from .guard import NOT_CROSSED, StateLimits, cjrf_kinds, guard_state
 from .landmarks import load_landmarks, validate_landmarks
 
 N_MUSCLES = 50
@@ -281,6 +282,7 @@ class MyoArmModel(ArmModel):
         self.R_scap_GF = glenoid_frame(lm["gf1"], lm["gf2"], lm["gf3"])
         self._qfrc = np.zeros(m2.nv)
         self._jacp = np.zeros((3, m2.nv))
+        self._limits: StateLimits | None = None
 
     # ------------------------------------------------------------------------------------
     @staticmethod
@@ -314,9 +316,38 @@ class MyoArmModel(ArmModel):
         return G
 
     def state(self, q: Sequence[float]) -> ArmState:
+        return guard_state(self._state(self.check_q(q)), self.state_limits())
+
+    #: factor on the largest sampled moment arm and length (see :meth:`state_limits`)
+    limit_margin = 2.0
+
+    def state_limits(self) -> StateLimits:
+        """What a physical state of MyoArm can hold (:mod:`.guard`), computed once from the
+        model at the postures 0, mid-range, the paper's and 150 seeded random ones (~0.2 s): moment-arm
+        bounds :attr:`limit_margin` times the largest ``|L|`` of MuJoCo's tendon Jacobian (the
+        exact derivative of its site-and-wrap path geometry) and :data:`~.guard.NOT_CROSSED` for a
+        coordinate a tendon does not cross; lengths within [1 / margin, margin] times the
+        sampled range (MuJoCo's ``actuator_lengthrange`` of MyoArm does not hold its lengths:
+        they fall up to 0.12 m below it); C_JRF kinds from the same columns."""
+        if self._limits is None:
+            lo, hi = self.ranges[:, 0], self.ranges[:, 1]
+            qs = [np.clip(np.zeros(N_COORDS), lo, hi), 0.5 * (lo + hi)]
+            qs += [np.clip(np.radians(p), lo, hi) for p in PAPER_POSTURES_DEG.values()]
+            qs += list(np.random.default_rng(0).uniform(lo, hi, (150, N_COORDS)))
+            states = [self._state(q) for q in qs]
+            ma = np.max([np.abs(st.L) for st in states], axis=0)
+            ln = np.array([st.lengths for st in states])
+            k = self.limit_margin
+            self._limits = StateLimits(
+                moment_arm=np.where(ma > NOT_CROSSED / k, k * ma, NOT_CROSSED),
+                length=np.column_stack([ln.min(axis=0) / k, ln.max(axis=0) * k]),
+                cjrf_kind=cjrf_kinds(np.array([st.C_JRF for st in states])),
+            )
+        return self._limits
+
+    def _state(self, q: np.ndarray) -> ArmState:
         import mujoco
 
-        q = self.check_q(q)
         m2, d2 = self.mj_model_slide, self.mj_data_slide
         G = self._forward(q)
         Rm = self.R_model_from_mj
@@ -376,6 +407,7 @@ class MyoArmModel(ArmModel):
             skeleton=skel,
             model_name=self.name,
             weight_distal=self._weight_distal(),
+            lengths=np.array(d2.ten_length[self._ten]) * self._gear,
         )
 
     def _weight_distal(self) -> np.ndarray:

@@ -82,8 +82,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import COORDINATES, FORCE_MODELS, N_COORDS
+from ..conventions import COORDINATES, FORCE_MODELS, N_COORDS, PAPER_POSTURES_DEG
 from .base import R_WORLD_FROM_OSIM, ArmModel, ArmState, ModelError, glenoid_frame, parse_hand_point
+from .guard import NOT_CROSSED, StateLimits, cjrf_kinds, guard_state
 from .opensim_import import quiet_opensim
 from .opensim_paths import c_jrf_paths, fd_length_jacobian
 from .opensim_topology import read_bodies, read_coordinates
@@ -147,6 +148,7 @@ class OpenSimArmModel(ArmModel):
         self._landmarks = self._resolve_landmarks(landmarks)
         self._gravity = np.array([m.getGravity().get(i) for i in range(3)])
         self._reaction_model = None
+        self._limits: StateLimits | None = None
 
     # ------------------------------------------------------------------ setup
     def _setup_coordinates(self, m):
@@ -314,8 +316,9 @@ class OpenSimArmModel(ArmModel):
         hand, gh = skeleton["hand"], skeleton["gh"]
         C = self.realized_c_jrf()
         R_0_GF = glenoid_frame(*self._landmarks_world_realized())
+        lengths = self.realized_lengths()
         t_min, t_max = self._force_limits()
-        return ArmState(
+        state = ArmState(
             q=q.copy(),
             J=J,
             L=L,
@@ -331,13 +334,123 @@ class OpenSimArmModel(ArmModel):
             skeleton=skeleton,
             model_name=self.name,
             weight_distal=self.weight_distal,
+            lengths=lengths,
         )
+        return guard_state(state, self.state_limits())
 
     @property
     def weight_distal(self) -> np.ndarray:
         """Gravity force (N, model world) on the bodies distal to the GH joint (constant)."""
-        mass = sum(self._bodies[b].getMass() for b in self._distal)
+        mass = sum(self._bodies[b].getMass() for b in sorted(self._distal))
         return R_WORLD_FROM_OSIM @ (mass * self._gravity)
+
+    # ------------------------------------------------------------------ limits
+    #: factor on the largest segment-end speed sampled (moment-arm bound) and on the fibre
+    #: length beyond the tendon (length range); see :meth:`state_limits`
+    limit_margin = 2.0
+    max_fibre_stretch = 3.5
+
+    def limit_postures(self) -> list[np.ndarray]:
+        """The postures :meth:`state_limits` samples: every coordinate 0 and mid-range, the paper's
+        postures (clipped to the ranges) and 8 seeded random ones."""
+        lo, hi = self.ranges[:, 0], self.ranges[:, 1]
+        qs = [np.clip(np.zeros(N_COORDS), lo, hi), 0.5 * (lo + hi)]
+        qs += [np.clip(np.radians(p), lo, hi) for p in PAPER_POSTURES_DEG.values()]
+        qs += list(np.random.default_rng(0).uniform(lo, hi, (8, N_COORDS)))
+        return qs
+
+    def state_limits(self) -> StateLimits:
+        """What a physical state of this model can hold (:mod:`.guard`), from its geometry
+        (computed once, ~1 s):
+
+        * moment arms: a path's length changes with q_j only where a straight segment joins two
+          bodies that move relative to each other (or at a moving path point), by ``u . w`` per
+          unit q_j, with ``u`` the segment's direction and ``w`` the velocity of the far body
+          relative to the near one at any point of the segment's line; so ``|dl/dq_j|`` is at most
+          the sum over such segments of ``min(|w(end 1)|, |w(end 2)|)`` plus the local speed of
+          its moving path points.  The bound is :attr:`limit_margin` times the largest such sum
+          over :meth:`limit_postures` (Simbody station velocities at ``u = G e_j``, couplers
+          followed), and :data:`~.guard.NOT_CROSSED` for a coordinate that moves no segment;
+        * lengths: ``[0.5 l_ts, l_ts + max_fibre_stretch * l_opt]`` from each muscle's tendon
+          slack and optimal fibre lengths (a path half as long as its slack tendon is broken;
+          a fibre stretched to 3.5 optimal lengths would carry a passive force many times its
+          maximum isometric force);
+        * C_JRF kinds: from the columns at the same postures (:func:`~.guard.cjrf_kinds`)."""
+        if self._limits is None:
+            self._limits = self._compute_limits()
+        return self._limits
+
+    def _compute_limits(self) -> StateLimits:
+        s, ground = self._state, self._model.getGround()
+        nm = len(self._muscles)
+        bound = np.zeros((nm, N_COORDS))
+        cols = []
+        h = 1e-4
+        for q in self.limit_postures():
+            self.realize(q)
+            cols.append(self.realized_c_jrf())
+            paths = []
+            for gp in self._paths:
+                cp = gp.getCurrentPath(s)
+                pts = [cp.get(k) for k in range(cp.getSize())]
+                moving = [p.getConcreteClassName() == "MovingPathPoint" for p in pts]
+                paths.append((pts, [p.getParentFrame().findBaseFrame() for p in pts], moving))
+            local = []  # per muscle: (points, 7) speed of each point in its own body frame
+            for pts, _, _ in paths:
+                local.append(np.zeros((len(pts), N_COORDS)))
+            for j in range(N_COORDS):
+                e = np.zeros(N_COORDS)
+                e[j] = h
+                ends = []
+                for sign in (1.0, -1.0):
+                    self.realize(q + sign * e)
+                    ends.append(
+                        [
+                            [self._v3(p.getLocation(s)) if mv else None for p, mv in zip(pts, moving)]
+                            for pts, _, moving in paths
+                        ]
+                    )
+                for i, (_, _, moving) in enumerate(paths):
+                    for k, mv in enumerate(moving):
+                        if mv:
+                            local[i][k, j] = np.linalg.norm(ends[0][i][k] - ends[1][i][k]) / (2 * h)
+            self.realize(q)
+            G = self.coupling_jacobian(q)
+            xs = []
+            for i, gp in enumerate(self._paths):
+                gp.getLength(s)  # the wrap points of the current path are computed at q again
+                cp = gp.getCurrentPath(s)
+                pts = [cp.get(k) for k in range(cp.getSize())]
+                paths[i] = (pts, [p.getParentFrame().findBaseFrame() for p in pts], paths[i][2])
+                xs.append([p.getLocationInGround(s) for p in pts])
+            for j in range(N_COORDS):
+                for c, v in zip(self._coords, G[:, j]):
+                    c.setSpeedValue(s, float(v))
+                self._model.realizeVelocity(s)
+
+                def vel(frame, x):
+                    return self._v3(
+                        frame.findStationVelocityInGround(s, ground.findStationLocationInAnotherFrame(s, x, frame))
+                    )
+
+                for i, (pts, frames, _) in enumerate(paths):
+                    total = 0.0
+                    for k in range(len(pts) - 1):
+                        fa, fb = frames[k], frames[k + 1]
+                        if fa.getName() != fb.getName():
+                            wa = vel(fb, xs[i][k]) - vel(fa, xs[i][k])
+                            wb = vel(fb, xs[i][k + 1]) - vel(fa, xs[i][k + 1])
+                            total += min(np.linalg.norm(wa), np.linalg.norm(wb))
+                        total += local[i][k, j] + local[i][k + 1, j]
+                    bound[i, j] = max(bound[i, j], total)
+            for c in self._coords:
+                c.setSpeedValue(s, 0.0)
+        bound = np.where(bound > 0, self.limit_margin * bound, NOT_CROSSED)
+        bound = np.maximum(bound, NOT_CROSSED)
+        lts = np.array([mu.getTendonSlackLength() for mu in self._muscles])
+        lopt = np.array([mu.getOptimalFiberLength() for mu in self._muscles])
+        length = np.column_stack([0.5 * lts, lts + self.max_fibre_stretch * lopt])
+        return StateLimits(moment_arm=bound, length=length, cjrf_kind=cjrf_kinds(np.array(cols)))
 
     def _force_limits(self):
         if self.forces == "constant":

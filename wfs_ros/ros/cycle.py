@@ -422,6 +422,12 @@ class CycleWorker:
                 self.log.error(text, throttle_duration_sec=5.0)
                 return None
             t_c1, w_c1 = time.perf_counter(), time.time_ns()
+            if cyc.state.guard_issues:  # computed with the model's non-physical entries repaired
+                self.stats.count(Count.STATE_REPAIRED)
+                self.log.warning(
+                    f"cycle {stamp}: model state repaired: {'; '.join(cyc.state.guard_issues)}",
+                    throttle_duration_sec=5.0,
+                )
             if cyc.ok and force is not None:
                 cyc.force = self._analyse(cyc, force, size, cfg)
             elif force_text == "" and self.wrenches is not None and not cyc.ok:

@@ -36,6 +36,7 @@ class Count(StrEnum):
     POLYTOPE_FINAL = "polytope_final"  # polytopes refined to the tolerance (or failed: their status)
     POLYTOPE_BUDGET_CUT = "polytope_budget_cut"  # polytopes cut by the time budget
     POLYTOPE_PREEMPTED = "polytope_preempted"  # polytopes cut because a newer input was due
+    STATE_REPAIRED = "state_repaired"  # model states with non-physical entries repaired by the guard (models/guard.py)
 
 
 def force_count(status: ForceStatus) -> str:
