@@ -133,3 +133,34 @@ def test_opensim_states_at_the_paper_postures_are_physical_and_a_failed_wrap_is_
     assert any(t.startswith("TMIN: moment arm") for t in s.guard_issues)
     assert s.t_max[i] == 0 and np.all(s.L[i] == 0)
     assert np.all(np.abs(s.L) <= lim.moment_arm)
+
+
+def test_wfs_matrices_warns_of_a_repaired_entry(myoarm, monkeypatch, capsys):
+    import json
+
+    from wfs_ros.apps import cli
+
+    i = 43  # EDCM in MoBL-ARMS' order
+    name = myoarm.muscles[i]
+
+    class Broken:  # MyoArm whose EDCM flexion moment arm is a jump's slope
+        ranges = myoarm.ranges
+
+        def check_q(self, q):
+            return myoarm.check_q(q)
+
+        def state(self, q):
+            s = myoarm.state(q)
+            L = s.L.copy()
+            L[i, COORDINATES.index("flexion")] = -2.49
+            return guard_state(replace(s, L=L), myoarm.state_limits())
+
+    monkeypatch.setattr(cli, "_load", lambda args: Broken())
+    assert (
+        cli.main(["matrices", "--model", "myoarm", "--posture-deg", "10", "20", "0", "70", "0", "0", "0", "--json"])
+        == 0
+    )
+    out = capsys.readouterr()
+    assert f"warning: non-physical model entry repaired: {name}: moment arm about flexion -2490 mm/rad" in out.err
+    js = json.loads(out.out)
+    assert js["guard_issues"] and np.all(np.asarray(js["L"])[i] == 0) and js["t_max"][i] == 0
