@@ -72,43 +72,54 @@ class StateLimits:
 
 def cjrf_kinds(columns: np.ndarray) -> np.ndarray:
     """(m,) the :attr:`StateLimits.cjrf_kind` of C_JRF columns sampled at several postures
-    (``(n, 3, m)``): 0 if zero at all of them, 1 if a unit vector at all of them, else 2."""
+    (``(n, 3, m)``): 0 if zero at all of them, 1 if a unit vector at three quarters of them at
+    least (a failed wrap at a sampled posture crosses the GH joint three times), else 2."""
     n = np.linalg.norm(np.asarray(columns, dtype=float), axis=-2)  # (n, m)
     kind = np.full(n.shape[-1], 2, dtype=int)
     kind[np.all(n <= 1e-9, axis=0)] = 0
-    kind[np.all(np.abs(n - 1.0) <= 1e-6, axis=0)] = 1
+    kind[np.mean(np.abs(n - 1.0) <= 1e-6, axis=0) >= 0.75] = 1
     return kind
 
 
 def guard_state(state: ArmState, limits: StateLimits) -> ArmState:
     """``state`` itself when every entry is physical, else a repaired copy listing its findings in
     ``guard_issues`` (module doc); ModelError for non-finite kinematics."""
-    for name in ("J", "hand", "gh_center", "R_0_GF", "tau_bias"):
-        if not np.all(np.isfinite(getattr(state, name))):
-            raise ModelError(
-                f"{state.model_name}: non-finite {name} at q = {np.degrees(state.q).round(3).tolist()} deg"
-            )
+    kin = (state.J, state.hand, state.gh_center, state.R_0_GF, state.tau_bias)
+    if not np.isfinite(sum(float(x.sum()) for x in kin)):
+        for name, x in zip(("J", "hand", "gh_center", "R_0_GF", "tau_bias"), kin):
+            if not np.all(np.isfinite(x)):
+                raise ModelError(
+                    f"{state.model_name}: non-finite {name} at q = {np.degrees(state.q).round(3).tolist()} deg"
+                )
     L, C = state.L, state.C_JRF
     nm = L.shape[0]
     if limits.moment_arm.shape != L.shape:
         raise ModelError(f"state limits for {limits.moment_arm.shape[0]} muscles, state has {nm}")
+    norms = np.sqrt(np.einsum("ij,ij->j", C, C))
+    lengths = state.lengths
+    kind = limits.cjrf_kind
+    # the common case in a few vector operations (NaN fails every comparison)
+    fine = (
+        bool((np.abs(L) <= limits.moment_arm).all())
+        and bool((np.abs(norms[kind == 1] - 1.0) <= UNIT_TOL).all())
+        and bool((norms[kind == 0] <= 1e-9).all())
+        and bool((norms[kind == 2] <= 2.0 + UNIT_TOL).all())
+        and (not lengths.size or bool(((lengths >= limits.length[:, 0]) & (lengths <= limits.length[:, 1])).all()))
+    )
+    if fine:
+        return state
     with np.errstate(invalid="ignore"):
-        bad_l = ~(np.abs(L) <= limits.moment_arm)  # NaN fails too
-        norms = np.linalg.norm(C, axis=0)
-        kind = limits.cjrf_kind
+        bad_l = ~(np.abs(L) <= limits.moment_arm)
         cj_bad = ~np.isfinite(norms)
         cj_bad |= (kind == 0) & ~(norms <= 1e-9)
         cj_bad |= (kind == 2) & ~(norms <= 2.0 + UNIT_TOL)
         off_unit = (kind == 1) & ~(np.abs(norms - 1.0) <= UNIT_TOL)
         renorm = off_unit & (np.abs(norms - 1.0) <= RENORM_TOL)
         cj_bad |= off_unit & ~renorm
-        lengths = state.lengths
         bad_len = np.zeros(nm, dtype=bool)
         if lengths.size:
             bad_len = ~((lengths >= limits.length[:, 0]) & (lengths <= limits.length[:, 1]))
     drop = bad_l.any(axis=1) | cj_bad | bad_len
-    if not (drop.any() or renorm.any()):
-        return state
     issues = []
     names = state.muscles or tuple(f"muscle {i}" for i in range(nm))
     coords = state.coordinates
