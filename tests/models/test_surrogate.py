@@ -119,6 +119,7 @@ def test_random_postures_match_exact(surrogate, exact, u):
     failed = dl > 10e-3
     assert failed.sum() <= 3, [(exact.muscles[i], round(dl[i] * 1e3, 1)) for i in np.flatnonzero(failed)]
     err[failed] = 0.0
+    err[(e.t_max == 0) | (s.t_max == 0)] = 0.0  # left out by a guard: the lengths above tell
     # tolerances of the coarse test grid (20 deg at the shoulder); the full grid: check_surrogate.py
     distal = [j for j in range(7) if j not in SHOULDER]
     assert np.median(err[16:][:, distal]) < 0.5e-3
@@ -130,6 +131,45 @@ def test_random_postures_match_exact(surrogate, exact, u):
     cos = np.sum(s.C_JRF[:, cross] * e.C_JRF[:, cross], axis=0)
     assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 3.0
     np.testing.assert_array_equal(np.linalg.norm(s.C_JRF[:, ~cross], axis=0), 0.0)
+
+
+WRIST = [COORDINATES.index(c) for c in ("deviation", "flexion")]
+
+
+def test_paper_postures_at_neutral_wrist_take_the_sound_exact_derivative(surrogate, exact):
+    """The paper's postures have deviation = flexion = 0, where OpenSim's EDCM path is on another
+    wrapping branch (its length drops by 85 mm 0.3 deg of flexion away) with a sound derivative:
+    the surrogate gives that derivative (24.5 mm/rad of flexion at P1), not the jump's slope."""
+    i = exact.muscles.index("EDCM")
+    lim = surrogate.state_limits()
+    for name, deg in PAPER_POSTURES_DEG.items():
+        q = np.radians(deg)
+        e, s = exact.state(q), surrogate.state(q)
+        assert s.guard_issues == () and e.guard_issues == (), name
+        assert np.all(np.abs(s.L) <= lim.moment_arm), name
+        assert 0.01 < e.L[i, WRIST[1]] < 0.04, name
+        # the wrist grid has nodes at neutral wrist: every muscle's wrist moment arms match there
+        err = np.abs(s.L[:, WRIST] - e.L[:, WRIST])
+        assert err.max() < 1e-3, (name, exact.muscles[int(np.argmax(err.max(axis=1)))], err.max())
+
+
+def test_around_neutral_wrist_edcm_has_a_sides_moment_arm_never_the_jumps_slope(surrogate, exact):
+    """On a grid around neutral wrist (the EDCM branch edge is 0.3 deg of flexion and 0.7 deg of
+    deviation from P1) every moment arm is within its geometric bound and EDCM's lie between
+    the exact derivatives of the two sides (a grid cell blends them), never near the jump's slope
+    (metres per radian)."""
+    i = exact.muscles.index("EDCM")
+    q1 = np.radians(PAPER_POSTURES_DEG["posture1"])
+    inside = exact.state(q1).L[i, WRIST]
+    outside = exact.state(q1 + np.radians([0, 0, 0, 0, 0, 2.0, 2.0])).L[i, WRIST]
+    lo, hi = np.minimum(inside, outside) - 3e-3, np.maximum(inside, outside) + 3e-3
+    lim = surrogate.state_limits()
+    for d in (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0):
+        for f in (-2.0, -1.0, -0.3, 0.0, 0.3, 1.0, 2.0):
+            s = surrogate.state(q1 + np.radians([0, 0, 0, 0, 0, d, f]))
+            assert s.guard_issues == (), (d, f)
+            assert np.all(np.abs(s.L) <= lim.moment_arm), (d, f)
+            assert np.all((lo <= s.L[i, WRIST]) & (s.L[i, WRIST] <= hi)), (d, f, s.L[i, WRIST], lo, hi)
 
 
 def test_knot_posture_gives_the_in_range_one_sided_moment_arm(surrogate, exact):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wfs_ros.models.surrogate.build import fd_wanted, node_gradients, repair_gradients, rough_nodes
+from wfs_ros.models.surrogate.build import direction_jumps, fd_wanted, node_gradients, repair_gradients, rough_nodes
 from wfs_ros.models.surrogate.fit import GridSpline, fit_grid, line_derivatives, repair_spikes
 from wfs_ros.models.surrogate.sampling import BREAK_EPS, axis_nodes, stencil_derivative, stencil_side
 
@@ -182,3 +182,53 @@ def test_rough_nodes_mark_the_neighbours_of_a_jump_and_do_not_wrap_around():
     assert rough[0, 4] and rough[1, 4] and rough[0, 3] and rough[0, 5] and not rough[-1, 4]
     assert rough[6, 8] and rough[6, 7] and rough[5, 8] and not rough[6, 0]
     assert rough.sum() == 8
+
+
+def test_a_failed_length_on_another_branch_keeps_its_sound_gradient():
+    """A patch of samples on another wrapping branch (85 mm longer, like MoBL-ARMS' EDCM at
+    neutral wrist): repaired as lengths, but with ``branches`` their gradients are taken by finite
+    differences and kept (exempt from the outlier test); a metre-long or NaN sample is no
+    branch."""
+    x = np.linspace(0.0, 1.0, 15)
+    y = np.linspace(0.0, 1.0, 13)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    smooth = 0.44 + 0.02 * X + 0.01 * Y
+    patch = (X < 0.3) & (Y < 0.3)
+    raw = np.where(patch, smooth + 0.085 + 0.02 * X, smooth)[..., None]
+    raw[10, 10, 0] = 9.0  # metre-long: broken
+    raw[12, 3, 0] = np.nan
+    repaired = np.where(
+        patch[..., None] | (np.arange(15)[:, None, None] == 10) & (np.arange(13)[None, :, None] == 10),
+        smooth[..., None],
+        raw,
+    )
+    repaired[12, 3, 0] = smooth[12, 3]
+    want, failed = fd_wanted([x, y], raw, repaired, [[], []], 1e-4, branches=True)
+    assert failed[patch, 0].all() and failed[10, 10, 0] and failed[12, 3, 0]
+    assert want[patch, 0].all() and not want[10, 10, 0] and not want[12, 3, 0]
+    plain, _ = fd_wanted([x, y], raw, repaired, [[], []], 1e-4)
+    assert not plain[patch, 0].any()
+    # the exact gradient on the branch (0.04 m/rad along x, as the patch's lengths) is kept
+    G = np.stack([np.full(X.shape, 0.02), np.full(X.shape, 0.01)], axis=-1)[:, :, None, :]
+    g = np.where(patch[..., None, None], np.stack([np.full(X.shape, 0.04), np.full(X.shape, 0.01)], -1)[:, :, None], G)
+    branch = failed & want
+    fixed, _, bad = repair_gradients([x, y], g, failed & ~branch, 5e-3, 3e-2, keep=branch)
+    np.testing.assert_array_equal(fixed[patch], g[patch])
+    assert bad[10, 10, 0] and bad[12, 3, 0]
+    np.testing.assert_allclose(fixed[10, 10, 0], G[10, 10, 0], atol=1e-3)
+
+
+def test_a_jump_of_a_pull_direction_marks_its_muscle():
+    """A GH pull direction that turns by 13 deg between two nodes (its length need not jump)
+    marks the nodes beside the jump for the muscle whose column it is, and no other."""
+    x = np.linspace(0.0, 1.0, 12)
+    y = np.linspace(0.0, 1.0, 9)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    th = 0.1 * X + np.radians(13.0) * (X > 0.5)
+    cols = np.stack([np.cos(th), np.sin(th), 0 * th, np.cos(0.1 * Y), np.sin(0.1 * Y), 0 * th], axis=-1)
+    # component-major (3, columns) layout as sampled: columns 0 and 1 of muscles 7 and 3
+    cols = cols.reshape(12, 9, 2, 3).transpose(0, 1, 3, 2).reshape(12, 9, 6)
+    rough = direction_jumps([x, y], cols, [7, 3], [3, 5, 7], 0.02)
+    assert rough.shape == (12, 9, 3)
+    assert rough[4:8, :, 2].all() and not rough[:3, :, 2].any() and not rough[9:, :, 2].any()
+    assert not rough[..., 0].any() and not rough[..., 1].any()

@@ -31,7 +31,7 @@ from .sampling import (
 )
 
 #: version of the surrogate's cached data; a cache of another version is rebuilt
-FORMAT_VERSION = 4
+FORMAT_VERSION = 6
 
 MapFn = Callable[[Callable, Iterable], Iterator]
 
@@ -53,10 +53,20 @@ class Settings:
     #: a sample farther than this (m) from the cubic through its neighbours marks OpenSim's
     #: length as jumping there (see :func:`rough_nodes`)
     rough_length: float = 1e-3
+    #: a GH pull direction sample farther than this from the cubic through its neighbours marks
+    #: OpenSim's C_JRF column as jumping there (BIClong's turns by up to 13 deg within 1 deg
+    #: where its length does not jump); 0 turns the marking off
+    rough_direction: float = 0.02
     #: blocks whose moment arms are fitted from sampled gradients rather than as the derivative
-    #: of the length fit (see :func:`node_gradients`): the shoulder, where OpenSim's wrapped
-    #: lengths jump within grid cells
-    gradient_blocks: tuple[int, ...] = (0,)
+    #: of the length fit (see :func:`node_gradients`): all of them, since OpenSim's wrapped
+    #: lengths jump within grid cells (the shoulder everywhere, EDCM at neutral wrist), and the
+    #: derivative of a length fit across a jump is the jump's slope
+    gradient_blocks: tuple[int, ...] = (0, 1, 2)
+    #: blocks where a failed (repaired) length sample that is still a plausible length keeps
+    #: the exact backend's finite-difference gradient when that is sound: OpenSim's path is on
+    #: another wrapping branch there (MoBL-ARMS' EDCM at deviation = flexion = 0, the paper's
+    #: postures), its length is off the fitted surface but its derivative is well defined
+    branch_blocks: tuple[int, ...] = (1, 2)
     #: a sample farther than this (m) from the cubic through its neighbours gets its gradient
     #: by finite differences of the exact backend (step ``fd_step`` rad)
     fd_length: float = 1e-4
@@ -71,9 +81,10 @@ class Settings:
 
     @classmethod
     def coarse(cls) -> Settings:
-        """A quick, low-resolution surrogate (tests)."""
+        """A quick, low-resolution surrogate (tests); the wrist grid is the full one (it is small),
+        so its nodes include neutral wrist, where the paper's postures are."""
         return cls(
-            steps_deg=((20.0, 20.0, 20.0), (12.0, 12.0), (8.0, 8.0)),
+            steps_deg=((20.0, 20.0, 20.0), (12.0, 12.0), (2.5, 2.5)),
             spike_length=2e-2,
             spike_direction=0.5,
             fd_length=3e-3,
@@ -84,10 +95,12 @@ class Settings:
             "steps_deg": [list(s) for s in self.steps_deg],
             "blocks": [list(b) for b in self.blocks],
             "gradient_blocks": list(self.gradient_blocks),
+            "branch_blocks": list(self.branch_blocks),
             "fd_length": self.fd_length,
             "fd_step": self.fd_step,
             "fd_dilate": self.fd_dilate,
             "spike_gradient": self.spike_gradient,
+            "rough_direction": self.rough_direction,
             "gross_gradient": self.gross_gradient,
         }
 
@@ -106,21 +119,56 @@ def rough_nodes(nodes, raw: np.ndarray, repaired: np.ndarray, threshold: float) 
     return _dilate(rough, len(nodes))
 
 
-def fd_wanted(nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, dilate: int = 1):
+def direction_jumps(nodes, raw_cols: np.ndarray, cjrf, muscles, threshold: float) -> np.ndarray:
+    """(grid..., len(muscles)) bool: nodes next to which the raw C_JRF column of a muscle jumps (a
+    component farther than ``threshold`` from the cubic through its neighbours, or NaN), dilated
+    by one node along each axis as :func:`rough_nodes`."""
+    shape = raw_cols.shape[:-1]
+    dmax, _ = cubic_deviation(nodes, raw_cols)
+    jump = (~np.isfinite(raw_cols) | (dmax > threshold)).reshape(*shape, 3, len(cjrf)).any(axis=-2)
+    out = np.zeros((*shape, len(muscles)), dtype=bool)
+    for c, i in enumerate(cjrf):
+        if i in muscles:
+            out[..., list(muscles).index(i)] = jump[..., c]
+    return _dilate(out, len(nodes))
+
+
+def fd_wanted(
+    nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, dilate: int = 1, branches: bool = False
+):
     """(grid..., muscles) bool: samples whose gradient is taken by finite differences of the
     exact backend, each with a sound sample of its own (not repaired): those farther than
     ``threshold`` from the cubic through their neighbours along some axis (next to a jump of
     OpenSim's length, or on a branch too narrow for the grid), their neighbours up to
     ``dilate`` nodes along each axis (the ends of the runs :func:`line_derivatives` fits), and
-    those whose 1-D runs are too short for it.  Also returns the samples that were repaired
-    (failed wraps)."""
+    those whose 1-D runs are too short for it.  With ``branches`` also the repaired samples
+    whose raw length is plausible (:func:`plausible_branch`).  Also returns the samples that
+    were repaired (failed wraps)."""
     failed = ~np.isfinite(raw) | (np.abs(np.nan_to_num(raw, nan=np.inf) - repaired) > 0)
     dmax, _ = cubic_deviation(nodes, np.where(failed, np.nan, raw))
     want = dmax > threshold
     for _ in range(dilate):
         want = _dilate(want, len(nodes))
     short = ~np.isfinite(line_derivatives(nodes, repaired, breaks, want | failed)).all(axis=-1)
-    return (want | short) & ~failed, failed
+    out = (want | short) & ~failed
+    if branches:
+        out |= failed & plausible_branch(raw)
+    return out, failed
+
+
+#: a raw path length within these factors of its channel's median is a plausible length (a
+#: failed sample outside them is metre-long or zero: no wrapping branch at all)
+PLAUSIBLE_LENGTH = (0.3, 3.0)
+
+
+def plausible_branch(raw: np.ndarray) -> np.ndarray:
+    """(grid..., muscles) bool: finite raw lengths within :data:`PLAUSIBLE_LENGTH` times their
+    channel's median: where a repaired sample is OpenSim's path on another wrapping branch,
+    whose derivative may still be sound, rather than a broken path."""
+    v = np.asarray(raw, dtype=float)
+    med = np.nanmedian(v.reshape(-1, v.shape[-1]), axis=0)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(v) & (v >= PLAUSIBLE_LENGTH[0] * med) & (v <= PLAUSIBLE_LENGTH[1] * med)
 
 
 def _dilate(mask: np.ndarray, ndim: int) -> np.ndarray:
@@ -144,12 +192,14 @@ def node_gradients(nodes, lengths, breaks, exclude, fd, fallback) -> np.ndarray:
     return np.where(np.isfinite(g), g, fallback)
 
 
-def repair_gradients(nodes, g: np.ndarray, failed: np.ndarray, spike: float, gross: float):
+def repair_gradients(nodes, g: np.ndarray, failed: np.ndarray, spike: float, gross: float, keep=None):
     """Node gradients ``g`` (grid..., muscles, d) with the unsound ones replaced from their
     neighbours: those at ``failed`` samples, isolated outliers (farther than ``spike`` from the
     line through the two nearest nodes on *each* side along every axis: a failure's slope, where
     a moment arm that changes across a surface still continues the nodes on its own side) and
     gross outliers of a robust global fit (:func:`~.fit.repair_spikes`, which also fills them).
+    ``keep`` (grid..., muscles): nodes exempt from the isolated-outlier test (the exact
+    backend's sound gradient on a wrapping branch the length samples show).
     Returns the repaired gradients, how many values were replaced, and (grid..., muscles) where
     any of a node's were."""
     shape = g.shape
@@ -171,6 +221,8 @@ def repair_gradients(nodes, g: np.ndarray, failed: np.ndarray, spike: float, gro
             fits |= (np.abs(flat - pred) <= spike) & has.reshape(along)
             sides += has.reshape(along[:-1])
     lone = ~fits & (sides >= 2)[..., None] & np.isfinite(flat)
+    if keep is not None:
+        lone &= ~np.repeat(np.asarray(keep, dtype=bool), shape[-1], axis=-1)
     fixed, n = repair_spikes(nodes, np.where(lone, np.nan, flat), np.inf, gross=gross)
     bad = (fixed != flat).reshape(shape).any(axis=-1)
     return fixed.reshape(shape), n, bad
@@ -223,16 +275,26 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
         lengths = np.concatenate([r["lengths"] for r in results[k]]).reshape(*shape, len(musc))
         cols = np.concatenate([r["cjrf"] for r in results[k]]).reshape(*shape, 3 * len(cj))
         poses = np.concatenate([r["poses"] for r in results[k]]).reshape(*shape, 12 * len(bodies))
-        raw = lengths
+        raw, raw_cols = lengths, cols
         lengths, n_l = repair_spikes(
             nodes, lengths, settings.spike_length, plausible=(0.3, 3.0), gross=settings.gross_length
         )
         rough = rough_nodes(nodes, raw, lengths, settings.rough_length)
+        if settings.rough_direction > 0 and cj:
+            rough |= direction_jumps(nodes, raw_cols, cj, musc, settings.rough_direction)
         cols, n_c = repair_spikes(nodes, cols, settings.spike_direction, gross=settings.gross_direction)
         repaired[f"block{k}"] = {"lengths": n_l, "cjrf": n_c}
         grad = None
         if k in settings.gradient_blocks and musc:
-            want, failed = fd_wanted(nodes, raw, lengths, breaks_of[k], settings.fd_length, settings.fd_dilate)
+            want, failed = fd_wanted(
+                nodes,
+                raw,
+                lengths,
+                breaks_of[k],
+                settings.fd_length,
+                settings.fd_dilate,
+                branches=k in settings.branch_blocks,
+            )
             grad = (want, failed)
         data[k] = (lengths, cols, poses, rough, grad)
     # finite-difference gradients of the exact backend where the grid cannot resolve the lengths
@@ -285,7 +347,11 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
             fallback = np.array([spl.evaluate(x)[1:, : len(musc)].T for x in mesh]).reshape(*shape, len(blk))
             fd = fd_of[k].reshape(*shape, len(blk))
             g = node_gradients(nodes, lengths, breaks_of[k], want | failed, fd, fallback)
-            g, n_g, bad_g = repair_gradients(nodes, g, failed, settings.spike_gradient, settings.gross_gradient)
+            # a failed sample keeps the exact gradient where it was taken and is sound (a branch)
+            branch = failed & want & np.isfinite(fd).all(axis=-1)
+            g, n_g, bad_g = repair_gradients(
+                nodes, g, failed & ~branch, settings.spike_gradient, settings.gross_gradient, keep=branch
+            )
             repaired[f"block{k}"]["gradients"] = n_g
             rough = rough | bad_g
             values = np.concatenate([values, g.reshape(*shape[:-1], -1)], axis=-1)
@@ -337,6 +403,7 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
 
 def _model_meta(m, layout: Layout) -> dict:
     """The constant geometry the runtime model needs, taken from the exact model."""
+    limits = m.state_limits().to_json_dict()  # realizes other postures: before q_base
     m.realize(layout.q_base)
 
     def local(body, p_world):
@@ -350,6 +417,7 @@ def _model_meta(m, layout: Layout) -> dict:
         {"body": b, "mass": float(mass), "com": com.tolist()} for b, mass, com in m.mass_properties if b in tabulated
     ]
     return {
+        "limits": limits,
         "model_name": m.name,
         "coordinates": list(COORDINATES),
         "ranges": m.ranges.tolist(),

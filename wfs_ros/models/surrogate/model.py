@@ -20,6 +20,7 @@ import numpy as np
 
 from ...conventions import COORDINATES, N_COORDS
 from ..base import ArmModel, ArmState, ModelError, glenoid_frame, parse_hand_point
+from ..guard import StateLimits, guard_state
 from .fit import GridSpline
 
 _EYE4 = np.eye(4)
@@ -48,6 +49,10 @@ class SurrogateArmModel(ArmModel):
         self.blocks = [tuple(int(j) for j in b) for b in meta["blocks"]]
         self._base_lengths = np.asarray(arrays["base_lengths"], dtype=float)
         self._n_blocks_of = np.array([len(b) for b in meta["muscle_blocks"]])
+        # l(q) = sum of the block terms - (n - 1) l(q_base); a muscle crossing no block keeps l(q_base)
+        self._length_offset = np.where(
+            self._n_blocks_of == 0, self._base_lengths, -(self._n_blocks_of - 1) * self._base_lengths
+        )
         nm = len(self.muscles)
         if self.max_isometric_force.shape != (nm,) or self._base_lengths.shape != (nm,):
             raise ValueError("surrogate arrays do not match its muscles")
@@ -76,6 +81,9 @@ class SurrogateArmModel(ArmModel):
                     bool(ng),
                 )
             )
+        self._limits = StateLimits.from_json_dict(meta["limits"])
+        if self._limits.moment_arm.shape != (nm, N_COORDS):
+            raise ValueError("surrogate state limits do not match its muscles")
         self._bodies = [(b, r, int(k)) for b, r, k in meta["bodies"]]
         names = {b for b, _, _ in self._bodies}
         self._masses = [(d["body"], float(d["mass"]), np.asarray(d["com"], dtype=float)) for d in meta["masses"]]
@@ -112,14 +120,16 @@ class SurrogateArmModel(ArmModel):
 
     # ------------------------------------------------------------------ evaluation
     def _evaluate(self, q: np.ndarray):
-        """L, C_JRF and, per tabulated body, its world pose T (4, 4) and dT/dq (7, 4, 4)."""
+        """L, C_JRF, the path lengths and, per tabulated body, its world pose T (4, 4) and dT/dq (7, 4, 4)."""
         nm = len(self.muscles)
         L = np.zeros((nm, N_COORDS))
         C = np.zeros((3, nm))
+        lengths = self._length_offset.copy()
         rel = {}
         for blk, spl, mus, cj, unit, bodies, grad in self._groups:
             out = spl.evaluate(q[blk])  # (d+1, channels)
             nl, nc = len(mus), len(cj)
+            lengths[mus] += out[0, :nl]
             if grad:
                 g0 = nl + 3 * nc + 12 * len(bodies)
                 L[mus[:, None], blk[None, :]] = out[0, g0:].reshape(nl, len(blk))
@@ -146,7 +156,7 @@ class SurrogateArmModel(ArmModel):
                 T0, dT0 = world[ref]
                 T, dT = T0 @ T, dT0 @ T + T0 @ dT
             world[name] = (T, dT)
-        return L, C, world
+        return L, C, lengths, world
 
     @staticmethod
     def _point(world, body, c):
@@ -156,7 +166,7 @@ class SurrogateArmModel(ArmModel):
 
     def state(self, q: Sequence[float]) -> ArmState:
         q = self.check_q(q)
-        L, C, world = self._evaluate(q)
+        L, C, lengths, world = self._evaluate(q)
         hand, J = self._point(world, self.hand_body, self.hand_point)
         tau = np.zeros(N_COORDS)
         for body, mass, com in self._masses:
@@ -169,7 +179,7 @@ class SurrogateArmModel(ArmModel):
             T = world[body][0]
             skeleton[k] = T[:3, :3] @ c + T[:3, 3]
         skeleton["hand"] = hand
-        return ArmState(
+        state = ArmState(
             q=q.copy(),
             J=J,
             L=L,
@@ -185,7 +195,14 @@ class SurrogateArmModel(ArmModel):
             skeleton=skeleton,
             model_name=self.name,
             weight_distal=self._weight.copy(),
+            lengths=lengths,
         )
+        return guard_state(state, self._limits)
+
+    def state_limits(self) -> StateLimits:
+        """What a physical state of this model can hold (:mod:`~wfs_ros.models.guard`): the exact
+        backend's limits, computed when the surrogate was built."""
+        return self._limits
 
     def near_opensim_jump(self, q: Sequence[float]) -> np.ndarray:
         """(m,) bool: muscles whose fit at ``q`` lies in a grid cell next to samples where
@@ -201,15 +218,25 @@ class SurrogateArmModel(ArmModel):
             out[mus] |= rough[tuple(cell)].reshape(-1, len(mus)).any(axis=0)
         return out
 
+    def grid_postures(self) -> np.ndarray:
+        """(n, 7) every grid node of every block (the other coordinates at the base posture)."""
+        base = np.asarray(self.meta["q_base"], dtype=float)
+        out = []
+        for blk, nodes, _, _ in self._rough:
+            mesh = np.meshgrid(*nodes, indexing="ij")
+            q = np.repeat(base[None, :], mesh[0].size, axis=0)
+            for a, j in enumerate(blk):
+                q[:, j] = mesh[a].ravel()
+            out.append(q)
+        return np.clip(np.vstack(out), self.ranges[:, 0], self.ranges[:, 1])
+
     def muscle_lengths(self, q: Sequence[float]) -> np.ndarray:
         """Fitted path lengths (m) at ``q``: one term per block a muscle crosses."""
         q = self.check_q(q)
-        out = -(self._n_blocks_of - 1) * self._base_lengths
+        out = self._length_offset.copy()
         for blk, spl, mus, *_ in self._groups:
             if len(mus):
                 out[mus] += spl.evaluate(q[blk])[0, : len(mus)]
-        # muscles crossing no block keep their (constant) base length
-        out[self._n_blocks_of == 0] = self._base_lengths[self._n_blocks_of == 0]
         return out
 
     def __repr__(self) -> str:

@@ -403,11 +403,14 @@ BREAK_EPS = 1e-6
 
 
 def axis_nodes(lo: float, hi: float, step: float, breaks: Sequence[float]) -> np.ndarray:
-    """Sample values of one coordinate: a regular grid of spacing <= ``step`` over [lo, hi], with
+    """Sample values of one coordinate: a regular grid of spacing <= ``step`` (to 1e-6 of it) over [lo, hi], with
     each breakpoint replaced by a pair of nodes BREAK_EPS either side of it (so no spline piece
     straddles it); regular nodes closer than a third of a step to a breakpoint are dropped, and a
     piece between breakpoints gets at least 4 nodes (evenly spread, as a cubic needs)."""
-    n = max(2, math.ceil((hi - lo) / step - 1e-9) + 1)
+    # to 1e-6 of a step: MoBL-ARMS' ranges are round degrees stored in radians to 7 digits
+    # (deviation -10.0000003 .. 24.9999998 deg), so the nodes fall on round degrees (neutral
+    # wrist, where the paper's postures are, is a node)
+    n = max(2, math.ceil((hi - lo) / step - 1e-6) + 1)
     x = np.linspace(lo, hi, n)
     h = (hi - lo) / (n - 1)
     for b in breaks:
