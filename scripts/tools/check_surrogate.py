@@ -89,6 +89,8 @@ def _evaluate_chunk(job) -> dict[str, np.ndarray]:
     out = {
         "ma_err": np.zeros((n, nm, nc)),
         "unreliable": np.zeros((n, nm, nc), dtype=bool),
+        "ex_guard": np.zeros((n, nm), dtype=bool),
+        "su_guard": np.zeros((n, nm), dtype=bool),
         "path_fail": np.zeros((n, nm), dtype=bool),
         "off": np.zeros((n, nm), dtype=bool),
         "jump": np.zeros((n, nm), dtype=bool),
@@ -106,6 +108,10 @@ def _evaluate_chunk(job) -> dict[str, np.ndarray]:
         s = sur.state(q)
         out["t_su"][r] = time.perf_counter() - t
         out["ma_err"][r] = np.abs(s.L - e.L) * 1e3
+        # muscles a backend's guard left out (a non-physical entry: models/guard.py); the exact
+        # backend's derivative is not sound there
+        out["ex_guard"][r] = (e.t_max == 0) & (ex.max_isometric_force > 0)
+        out["su_guard"][r] = (s.t_max == 0) & (ex.max_isometric_force > 0)
         # OpenSim's own path at q has failed (wrapping: its length is off the fitted surface), or
         # jumps within JUMP_STEP of q (second difference of the lengths along a coordinate)
         l0 = ex.muscle_lengths(q)
@@ -123,7 +129,7 @@ def _evaluate_chunk(job) -> dict[str, np.ndarray]:
             jump |= ~(np.abs(a_ - 2 * b_ + c_) <= JUMP_D2)
         out["off"][r], out["jump"][r], out["path_fail"][r] = off, jump, off | jump
         out["rough"][r] = sur.near_opensim_jump(q)
-        cross = np.linalg.norm(e.C_JRF, axis=0) > 1e-9
+        cross = (np.linalg.norm(e.C_JRF, axis=0) > 1e-9) | out["ex_guard"][r]
         out["c_ang"][r, cross] = _angle_deg(s.C_JRF[:, cross], e.C_JRF[:, cross])
         out["hand"][r] = np.linalg.norm(s.hand - e.hand) * 1e3
         out["jac"][r] = np.abs(s.J - e.J).max() * 1e3
@@ -142,7 +148,13 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--doc", default="docs/surrogate.md", help="markdown file whose marked section is rewritten ('' = none)"
     )
+    ap.add_argument("--from-json", default="", help="render --doc from a JSON this script wrote (no evaluation)")
     a = ap.parse_args(argv)
+    if a.from_json:
+        out = json.loads(Path(a.from_json).read_text())
+        a.n, a.seed = out["postures"]["random"], out["postures"]["seed"]
+        _write_doc(a.doc, render(out, a))
+        return 0
     limit_blas_threads()
     warnings.simplefilter("ignore", RuntimeWarning)
     t0 = time.perf_counter()
@@ -173,8 +185,13 @@ def main(argv=None) -> int:
         parts = [_evaluate_chunk(j) for j in jobs]
     res = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     ma_err, unreliable, path_fail, rough = res["ma_err"], res["unreliable"], res["path_fail"], res["rough"]
+    ex_guard, su_guard = res["ex_guard"], res["su_guard"]
+    # the exact derivative is sound: its finite differences did not straddle several jumps and its
+    # guard found nothing non-physical (a failed path *length* alone does not make it unsound)
+    sound = ~unreliable & ~ex_guard[:, :, None]
     c_ang, hand, jac, frame, tau = res["c_ang"], res["hand"], res["jac"], res["frame"], res["tau"]
     n_off, n_jump = int(res["off"].sum()), int((res["jump"] & ~res["off"]).sum())
+    n_off_sound = int((res["off"] & ~res["ex_guard"]).sum())
     t_ex, t_su = float(res["t_ex"].sum()), float(res["t_su"].sum())
     near_knot = np.zeros_like(ma_err, dtype=bool)
     for r, q in enumerate(qs):
@@ -191,10 +208,10 @@ def main(argv=None) -> int:
             continue
         sub = ma_err[:, idx][:, :, cols]
         failed = path_fail[:, idx][:, :, None].repeat(len(cols), axis=2)
-        rel = ~unreliable[:, idx][:, :, cols] & ~failed
+        rel = sound[:, idx][:, :, cols]
         away = rel & ~near_knot[:, idx][:, :, cols]
-        ang = np.where(path_fail[:, idx], np.nan, c_ang[:, idx])
-        smooth = rel & ~rough[:, idx][:, :, None].repeat(len(cols), axis=2)
+        ang = np.where(ex_guard[:, idx], np.nan, c_ang[:, idx])
+        smooth = rel & ~failed & ~rough[:, idx][:, :, None].repeat(len(cols), axis=2)
         worst = np.unravel_index(np.nanargmax(np.where(rel, sub, -1)), sub.shape)
         groups[GROUP_NAMES.get(span, "+".join(map(str, span)))] = {
             "muscles": [sur.muscles[i] for i in idx],
@@ -210,10 +227,30 @@ def main(argv=None) -> int:
                 "posture_deg": np.round(np.degrees(qs[worst[0]]), 2).tolist(),
             },
             "cjrf_angle_deg": _stats(ang[np.isfinite(ang)]),
-            "cjrf_angle_deg_smooth_region": _stats(ang[np.isfinite(ang) & ~rough[:, idx]]),
+            "cjrf_angle_deg_smooth_region": _stats(ang[np.isfinite(ang) & ~rough[:, idx] & ~path_fail[:, idx]]),
             "cjrf_angle_deg_all": _stats(c_ang[:, idx][np.isfinite(c_ang[:, idx])]),
         }
     n_unrel = int(unreliable.sum())
+    # the surrogate at every node of its grids: what its guard finds there
+    grid_q = sur.grid_postures()
+    grid_found: dict[str, int] = {}
+    for q in grid_q:
+        for text in sur.state(q).guard_issues:
+            name = text.split(":")[0]
+            grid_found[name] = grid_found.get(name, 0) + 1
+    # the paper's postures (the last rows): every entry whose exact derivative is sound
+    paper_rows = {}
+    for k, name in enumerate(paper):
+        r = a.n + k
+        ok = sound[r]
+        worst = np.unravel_index(np.argmax(np.where(ok, ma_err[r], -1)), ok.shape)
+        paper_rows[name] = {
+            "moment_arm_mm": _stats(ma_err[r][ok]),
+            "unsound_entries": int((~ok).sum()),
+            "worst": {"muscle": sur.muscles[worst[0]], "coordinate": COORDINATES[worst[1]]},
+            "cjrf_angle_deg": _stats(c_ang[r][np.isfinite(c_ang[r])]),
+            "surrogate_guard_findings": int(su_guard[r].sum()),
+        }
     caps = {}
     for name, q in paper.items():
         ce, cs = capacities(ex, q), capacities(sur, q)
@@ -236,12 +273,24 @@ def main(argv=None) -> int:
         "exact_unreliable_entries": n_unrel,
         "exact_path_failures": int(path_fail.sum()),
         "exact_path_off_surface": n_off,
+        "exact_path_off_surface_sound_derivative": n_off_sound,
         "exact_path_jump_near": n_jump,
-        "all_moment_arm_mm": _stats(ma_err[~unreliable & ~path_fail[:, :, None]]),
-        "all_moment_arm_mm_smooth_region": _stats(ma_err[~unreliable & ~(path_fail | rough)[:, :, None]]),
+        "all_moment_arm_mm": _stats(ma_err[sound]),
+        "all_moment_arm_mm_smooth_region": _stats(ma_err[sound & ~(path_fail | rough)[:, :, None]]),
+        "exact_guard_findings": int(ex_guard.sum()),
+        "surrogate_guard_findings": int(su_guard.sum()),
+        "exact_guard_findings_by_muscle": {
+            sur.muscles[i]: int(ex_guard[:, i].sum()) for i in range(nm) if ex_guard[:, i].any()
+        },
+        "surrogate_guard_findings_by_muscle": {
+            sur.muscles[i]: int(su_guard[:, i].sum()) for i in range(nm) if su_guard[:, i].any()
+        },
+        "paper_postures": paper_rows,
+        "surrogate_grid_nodes": int(len(grid_q)),
+        "surrogate_guard_findings_at_grid_nodes": grid_found,
         "all_cjrf_angle_deg_smooth_region": _stats(c_ang[np.isfinite(c_ang) & ~(path_fail | rough)]),
         "all_moment_arm_mm_incl_failures": _stats(ma_err),
-        "all_cjrf_angle_deg": _stats(c_ang[np.isfinite(c_ang) & ~path_fail]),
+        "all_cjrf_angle_deg": _stats(c_ang[np.isfinite(c_ang) & ~ex_guard]),
         "hand_position_mm": _stats(hand),
         "hand_jacobian_max_abs_mm_per_rad": _stats(jac),
         "glenoid_frame_angle_deg": _stats(frame),
@@ -257,14 +306,24 @@ def main(argv=None) -> int:
     Path(a.json).write_text(json.dumps(out, indent=1))
     md = render(out, a)
     print(md)
-    if a.doc:
-        doc = Path(a.doc)
-        text = doc.read_text() if doc.is_file() else f"{BEGIN}\n{END}\n"
-        if BEGIN in text and END in text:
-            head, rest = text.split(BEGIN, 1)
-            _, tail = rest.split(END, 1)
-            doc.write_text(head + BEGIN + "\n" + md + "\n" + END + tail)
+    _write_doc(a.doc, md)
     return 0
+
+
+def _write_doc(path: str, md: str) -> None:
+    """Replace the marked section of the markdown file ``path`` ('' = none) by ``md``."""
+    if not path:
+        return
+    doc = Path(path)
+    text = doc.read_text() if doc.is_file() else f"{BEGIN}\n{END}\n"
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        _, tail = rest.split(END, 1)
+        doc.write_text(head + BEGIN + "\n" + md + "\n" + END + tail)
+
+
+def _top(counts: dict, n: int = 6) -> str:
+    return ", ".join(f"{m} {c}" for m, c in sorted(counts.items(), key=lambda kv: -kv[1])[:n]) or "none"
 
 
 def render(out: dict, a) -> str:
@@ -281,14 +340,21 @@ def render(out: dict, a) -> str:
         f"sampling {b['sample_s']:.0f} s).",
         "",
         "Moment arms |L_surrogate - L_exact| (mm) over every (posture, muscle, coordinate the muscle crosses) "
-        "entry where the exact backend's path is sound: left out are the "
-        f"{out['exact_path_failures']} (posture, muscle) pairs of {(a.n + 3) * 50} where OpenSim's wrapping "
-        f"fails at or next to the posture ({out['exact_path_off_surface']}: its path length more than 3 mm off "
-        f"the fitted surface; {out['exact_path_jump_near']} more: the exact length jumps within 1.5 deg, a second "
-        f"difference above 1 mm; most often {top}) and {out['exact_unreliable_entries']} entries where its finite "
-        "differences straddle a "
-        "failure (its own warning).  'max away' also excludes postures within 2 deg of the muscle's "
-        "documented path knots.  C_JRF: angle between the columns (deg), same exclusions.",
+        "entry where the exact backend's derivative is sound: left out are the "
+        f"{out['exact_guard_findings']} (posture, muscle) pairs of {(a.n + 3) * 50} where the exact backend's "
+        "guard found a non-physical entry (a moment arm beyond its geometric bound, a length outside its "
+        f"range, a C_JRF column that is not a unit vector: {_top(out['exact_guard_findings_by_muscle'])}) and "
+        f"{out['exact_unreliable_entries']} entries where its finite differences straddle several jumps (its "
+        "own warning).  Counted are the entries where OpenSim's path length fails but its derivative is "
+        f"sound ({out['exact_path_off_surface_sound_derivative']} (posture, muscle) pairs whose exact length is "
+        "more than 3 mm off the fitted surface: another wrapping branch, e.g. EDCM at neutral wrist) and "
+        f"those next to a jump ({out['exact_path_jump_near']} more pairs whose exact length jumps within "
+        f"1.5 deg; most often {top}).  'max away' also excludes postures within 2 deg of the muscle's "
+        "documented path knots.  C_JRF: angle between the columns (deg), same exclusions.  The surrogate's "
+        f"own guard fired on {out['surrogate_guard_findings']} (posture, muscle) pairs "
+        f"({_top(out['surrogate_guard_findings_by_muscle'])}); at all {out['surrogate_grid_nodes']} nodes of its "
+        f"grids on {sum(out['surrogate_guard_findings_at_grid_nodes'].values())} "
+        f"({_top(out['surrogate_guard_findings_at_grid_nodes'])}).",
         "",
         "| muscle group | muscles | MA p50 | MA p99 | MA max | MA max away from knots | worst (muscle, coordinate) | C_JRF p99 (deg) | C_JRF max (deg) |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -304,7 +370,8 @@ def render(out: dict, a) -> str:
     c_ = out["all_cjrf_angle_deg"]
     sm = [
         "",
-        "The same away from OpenSim's jumps: entries whose grid cell does not touch a sample where the exact "
+        "The same away from OpenSim's jumps and failures: entries whose exact length is on the fitted surface "
+        "with no jump within 1.5 deg, and whose grid cell does not touch a sample where the exact "
         "length jumps (more than 1 mm off the cubic through its neighbours) or was repaired, or whose gradient was replaced "
         "(`SurrogateArmModel.near_opensim_jump`); there the surrogate is smooth and the exact backend is not, "
         "and the spline smears the jump over about a grid cell.",
@@ -335,6 +402,17 @@ def render(out: dict, a) -> str:
         f"hand Jacobian max |diff| {out['hand_jacobian_max_abs_mm_per_rad']['max']:.3f} mm/rad; glenoid frame "
         f"max {out['glenoid_frame_angle_deg']['max']:.5f} deg; tau_bias max |diff| "
         f"{out['tau_bias_max_abs_Nm']['max']:.4f} N m.",
+        "",
+        "The paper's postures (neutral wrist), every entry whose exact derivative is sound:",
+        "",
+        "| posture | entries | MA p50 (mm) | MA p99 (mm) | MA max (mm) | worst (muscle, coordinate) | C_JRF max (deg) | surrogate guard findings |",
+        "|---|---|---|---|---|---|---|---|",
+        *[
+            f"| {p} | {r['moment_arm_mm']['n']} | {r['moment_arm_mm']['p50']:.3f} | {r['moment_arm_mm']['p99']:.3f} | "
+            f"{r['moment_arm_mm']['max']:.3f} | {r['worst']['muscle']}, {r['worst']['coordinate']} | "
+            f"{r['cjrf_angle_deg']['max']:.3f} | {r['surrogate_guard_findings']} |"
+            for p, r in out["paper_postures"].items()
+        ],
         "",
         "WFS named capacities (disloc+comp, tol 1 N), surrogate vs exact:",
         "",
