@@ -126,11 +126,12 @@ def test_random_postures_match_exact(surrogate, exact, u):
     assert np.percentile(err[:, distal], 95) < 5e-3
     assert np.median(err[:16][:, SHOULDER]) < 3e-3
     assert np.percentile(err[:16][:, SHOULDER], 90) < 25e-3
-    # C_JRF directions of the muscles crossing the GH joint
-    cross = np.linalg.norm(e.C_JRF, axis=0) > 1e-9
+    # C_JRF directions of the muscles crossing the GH joint (a column a guard zeroed is neither)
+    out = (e.t_max == 0) | (s.t_max == 0)
+    cross = (np.linalg.norm(e.C_JRF, axis=0) > 1e-9) & ~out
     cos = np.sum(s.C_JRF[:, cross] * e.C_JRF[:, cross], axis=0)
     assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 3.0
-    np.testing.assert_array_equal(np.linalg.norm(s.C_JRF[:, ~cross], axis=0), 0.0)
+    np.testing.assert_array_equal(np.linalg.norm(s.C_JRF[:, ~cross & ~out], axis=0), 0.0)
 
 
 WRIST = [COORDINATES.index(c) for c in ("deviation", "flexion")]

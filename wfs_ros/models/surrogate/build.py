@@ -78,6 +78,9 @@ class Settings:
     gross_gradient: float = 3e-2
     #: the finite-difference nodes are grown by this many nodes along each axis
     fd_dilate: int = 1
+    #: node gradients are checked against the exact backend's state limits (a moment arm beyond
+    #: its geometric bound is unsound: replaced; a branch needs a length within the range)
+    bound_gradients: bool = True
 
     @classmethod
     def coarse(cls) -> Settings:
@@ -99,6 +102,7 @@ class Settings:
             "fd_length": self.fd_length,
             "fd_step": self.fd_step,
             "fd_dilate": self.fd_dilate,
+            "bound_gradients": self.bound_gradients,
             "spike_gradient": self.spike_gradient,
             "rough_direction": self.rough_direction,
             "gross_gradient": self.gross_gradient,
@@ -134,7 +138,14 @@ def direction_jumps(nodes, raw_cols: np.ndarray, cjrf, muscles, threshold: float
 
 
 def fd_wanted(
-    nodes, raw: np.ndarray, repaired: np.ndarray, breaks, threshold: float, dilate: int = 1, branches: bool = False
+    nodes,
+    raw: np.ndarray,
+    repaired: np.ndarray,
+    breaks,
+    threshold: float,
+    dilate: int = 1,
+    branches: bool = False,
+    length_range: np.ndarray | None = None,
 ):
     """(grid..., muscles) bool: samples whose gradient is taken by finite differences of the
     exact backend, each with a sound sample of its own (not repaired): those farther than
@@ -142,7 +153,8 @@ def fd_wanted(
     OpenSim's length, or on a branch too narrow for the grid), their neighbours up to
     ``dilate`` nodes along each axis (the ends of the runs :func:`line_derivatives` fits), and
     those whose 1-D runs are too short for it.  With ``branches`` also the repaired samples
-    whose raw length is plausible (:func:`plausible_branch`).  Also returns the samples that
+    whose raw length is plausible (:func:`plausible_branch`, and within ``length_range`` (muscles,
+    2) if given: the guard's).  Also returns the samples that
     were repaired (failed wraps)."""
     failed = ~np.isfinite(raw) | (np.abs(np.nan_to_num(raw, nan=np.inf) - repaired) > 0)
     dmax, _ = cubic_deviation(nodes, np.where(failed, np.nan, raw))
@@ -152,7 +164,11 @@ def fd_wanted(
     short = ~np.isfinite(line_derivatives(nodes, repaired, breaks, want | failed)).all(axis=-1)
     out = (want | short) & ~failed
     if branches:
-        out |= failed & plausible_branch(raw)
+        ok = plausible_branch(raw)
+        if length_range is not None:
+            with np.errstate(invalid="ignore"):
+                ok &= (raw >= length_range[:, 0]) & (raw <= length_range[:, 1])
+        out |= failed & ok
     return out, failed
 
 
@@ -238,6 +254,7 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
     layout = analyse(osim, settings.blocks, edge=min_step / 2)
     t_analyse = time.perf_counter() - t0
     m = exact_model(osim)
+    limits = m.state_limits() if settings.bound_gradients else None
     lo, hi = m.ranges[:, 0], m.ranges[:, 1]
     nm = len(m.muscles)
     plans = []
@@ -294,6 +311,7 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
                 settings.fd_length,
                 settings.fd_dilate,
                 branches=k in settings.branch_blocks,
+                length_range=None if limits is None else limits.length[musc],
             )
             grad = (want, failed)
         data[k] = (lengths, cols, poses, rough, grad)
@@ -349,8 +367,13 @@ def build_arrays(osim: str, settings: Settings = Settings(), map: MapFn | None =
             g = node_gradients(nodes, lengths, breaks_of[k], want | failed, fd, fallback)
             # a failed sample keeps the exact gradient where it was taken and is sound (a branch)
             branch = failed & want & np.isfinite(fd).all(axis=-1)
+            unsound = failed & ~branch
+            if limits is not None:  # a moment arm beyond its geometric bound: a broken path's slope
+                over = ~(np.abs(g) <= limits.moment_arm[np.ix_(musc, blk)]).all(axis=-1)
+                unsound |= over
+                branch &= ~over
             g, n_g, bad_g = repair_gradients(
-                nodes, g, failed & ~branch, settings.spike_gradient, settings.gross_gradient, keep=branch
+                nodes, g, unsound, settings.spike_gradient, settings.gross_gradient, keep=branch
             )
             repaired[f"block{k}"]["gradients"] = n_g
             rough = rough | bad_g

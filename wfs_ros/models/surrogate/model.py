@@ -56,6 +56,9 @@ class SurrogateArmModel(ArmModel):
         nm = len(self.muscles)
         if self.max_isometric_force.shape != (nm,) or self._base_lengths.shape != (nm,):
             raise ValueError("surrogate arrays do not match its muscles")
+        self._limits = StateLimits.from_json_dict(meta["limits"])
+        if self._limits.moment_arm.shape != (nm, N_COORDS):
+            raise ValueError("surrogate state limits do not match its muscles")
         self._groups = []
         self._rough = []
         for g in meta["groups"]:
@@ -76,14 +79,13 @@ class SurrogateArmModel(ArmModel):
                     spl,
                     np.asarray(g["muscles"], dtype=int),
                     np.asarray(g["cjrf"], dtype=int),
-                    np.asarray(g["cjrf_unit"], dtype=bool),
+                    # unit columns: every sample was one, or the exact backend's are at most postures
+                    np.asarray(g["cjrf_unit"], dtype=bool)
+                    | (self._limits.cjrf_kind[np.asarray(g["cjrf"], dtype=int)] == 1),
                     [tuple(b) for b in g["bodies"]],
                     bool(ng),
                 )
             )
-        self._limits = StateLimits.from_json_dict(meta["limits"])
-        if self._limits.moment_arm.shape != (nm, N_COORDS):
-            raise ValueError("surrogate state limits do not match its muscles")
         self._bodies = [(b, r, int(k)) for b, r, k in meta["bodies"]]
         names = {b for b, _, _ in self._bodies}
         self._masses = [(d["body"], float(d["mass"]), np.asarray(d["com"], dtype=float)) for d in meta["masses"]]
