@@ -40,6 +40,7 @@ class Count(StrEnum):
     POLYTOPE_PREEMPTED = "polytope_preempted"  # polytopes cut because a newer input was due
     INPUT_STALE_SENT = "input_stale_sent"  # STATUS_INPUT_STALE messages (inputs stopped longer than input_timeout)
     IMPLAUSIBLE_JOINT_SPEED = "implausible_joint_speed"  # computed inputs faster than max_joint_speed
+    STATE_REPAIRED = "state_repaired"  # model states with non-physical entries repaired by the guard (models/guard.py)
 
 
 def force_count(status: ForceStatus) -> str:
