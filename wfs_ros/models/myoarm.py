@@ -316,7 +316,8 @@ class MyoArmModel(ArmModel):
         return G
 
     def state(self, q: Sequence[float]) -> ArmState:
-        return guard_state(self._state(self.check_q(q)), self.state_limits())
+        limits = self.state_limits()  # first: its sampling leaves MuJoCo's data at other postures
+        return guard_state(self._state(self.check_q(q)), limits)
 
     #: factor on the largest sampled moment arm and length (see :meth:`state_limits`)
     limit_margin = 2.0

@@ -305,6 +305,7 @@ class OpenSimArmModel(ArmModel):
     # ------------------------------------------------------------------ state
     def state(self, q: Sequence[float]) -> ArmState:
         q = self.check_q(q)
+        limits = self.state_limits()  # first: its sampling realizes other postures
         L = self.length_jacobian(q)
         # the central posture last: the state stays realized at q
         self._apply_full(self.full_q(q))
@@ -336,7 +337,7 @@ class OpenSimArmModel(ArmModel):
             weight_distal=self.weight_distal,
             lengths=lengths,
         )
-        return guard_state(state, self.state_limits())
+        return guard_state(state, limits)
 
     @property
     def weight_distal(self) -> np.ndarray:
