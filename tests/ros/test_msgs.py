@@ -154,6 +154,9 @@ def make_capacity(WrenchCapacity):
     m.most_fatigued_group = "shoulder"
     m.most_fatigued_residual = 0.83
     m.endurance_time = 42.5
+    m.input_age = 0.0031
+    m.joint_speed = 1.25
+    m.joint_speed_implausible = True
     return m
 
 
@@ -321,6 +324,9 @@ EXPECTED_CAPACITY_FIELDS = {
     "capacities_exact": "boolean",
     "compute_time": "double",
     "warm_start": "boolean",
+    "input_age": "double",
+    "joint_speed": "double",
+    "joint_speed_implausible": "boolean",
     "polytope_stamp": "builtin_interfaces/Time",
     "polytope_status": "uint8",
     "tolerance_reached": "double",
@@ -351,6 +357,7 @@ EXPECTED_STATUS = {
     "STATUS_SOLVER_FAILURE": 3,
     "STATUS_INPUT_REJECTED": 4,
     "STATUS_INPUT_CLAMPED": 5,
+    "STATUS_INPUT_STALE": 13,
 }
 
 
@@ -443,7 +450,7 @@ def test_capacity_serialized_size(msgs):
         return len(serialize_message(m))
 
     base = size(0)
-    assert base < 520, base  # 500 with the (empty) fatigue fields
+    assert base < 540, base  # 500, + the (empty) fatigue fields and the input's age and speed
     for n in (1, 100, 500, 1000):
         assert size(n) - base == 32 * n
     assert size(500) < 17_000  # a typical real-motion polytope (~500 faces): ~16 KB
