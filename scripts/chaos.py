@@ -45,7 +45,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts" / "benchmarks"))
 
-from soak import Collector  # noqa: E402
+from soak import Collector, stop_node  # noqa: E402
 
 from wfs_ros.apps.demo import INPUT_TOPIC, default_params_file  # noqa: E402
 from wfs_ros.bags import BUNDLED_RECORDING  # noqa: E402
@@ -226,15 +226,7 @@ def run(args) -> dict:
             failures.append(str(exc))
     finally:
         chaos.stop_player()
-        if node.poll() is None:
-            node.send_signal(signal.SIGINT)
-            try:
-                node_rc = node.wait(30)
-            except subprocess.TimeoutExpired:
-                node.kill()
-                node_rc = -9
-        else:
-            node_rc = node.returncode
+        node_rc = stop_node(node)
         col.close()
     if node_rc != 0:
         failures.append(f"node exit code {node_rc} (see {log_path})")

@@ -138,6 +138,19 @@ class Collector(SpinningNode):
                     self.n_diag += 1
 
 
+def stop_node(node: subprocess.Popen, timeout: float = 30.0) -> int:
+    """SIGINT, then up to ``timeout`` s for the node's clean exit: its exit code, else SIGKILL (-9)."""
+    if node.poll() is not None:
+        return node.returncode
+    node.send_signal(signal.SIGINT)
+    try:
+        return node.wait(timeout)
+    except subprocess.TimeoutExpired:
+        node.kill()
+        node.wait(5)
+        return -9
+
+
 def _wait(cond, timeout: float, what: str, proc=None) -> None:
     wait_until(cond, timeout, what, proc, error=RuntimeError, poll=0.02)
 
@@ -250,15 +263,7 @@ def run(args) -> dict:
     finally:
         if player is not None and player.poll() is None:
             player.kill()
-        if node.poll() is None:
-            node.send_signal(signal.SIGINT)
-            try:
-                node_rc = node.wait(30)
-            except subprocess.TimeoutExpired:
-                node.kill()
-                node_rc = -9
-        else:
-            node_rc = node.returncode
+        node_rc = stop_node(node)
         col.close()
 
     if node_rc != 0:
