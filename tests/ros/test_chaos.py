@@ -45,6 +45,10 @@ def test_chaos_short(tmp_path):
             "5",
             "--warmup-s",
             "6",
+            # each fault's first pass allocates (cold restarts, new endpoints): 17-36 MB measured in
+            # this short run; the 20 MB is the 30-minute soak's, after its warm-up
+            "--rss-limit-mb",
+            "100",
             "--domain-id",
             str(DOMAIN),
             "--json",
