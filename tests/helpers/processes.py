@@ -35,3 +35,19 @@ def stop_process(proc: subprocess.Popen, timeout: float = 20.0) -> int:
             proc.wait(5)
             return -9
     return proc.returncode
+
+
+#: ``python -c`` text of an ordinary rclpy process: a node "ordinary" with the environment's DDS
+#: settings; prints "up" once it exists, leaves cleanly on SIGINT (or after 60 s)
+ORDINARY_NODE_SCRIPT = """
+import rclpy, time
+rclpy.init()
+n = rclpy.create_node("ordinary")
+try:
+    print("up", flush=True)
+    time.sleep(60)
+except KeyboardInterrupt:
+    pass
+n.destroy_node()
+rclpy.try_shutdown()
+"""

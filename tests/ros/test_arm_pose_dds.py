@@ -56,10 +56,10 @@ def _tf(stamp_ns, poses):
 
 
 def _keypoint_poses(world, points):
-    from wfs_ros.pose.calibration import matrix_to_quat
+    from wfs_ros.rotations import matrix_quaternion
 
     ident = np.array([0.0, 0.0, 0.0, 1.0])
-    poses = {"T": (matrix_to_quat(world[0]), world[1])}
+    poses = {"T": (matrix_quaternion(world[0]), world[1])}
     poses.update({FRAMES[k]: (ident, v) for k, v in points.items() if k in FRAMES and k != "thorax"})
     return poses
 

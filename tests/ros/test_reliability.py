@@ -42,7 +42,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.helpers import domain_ids
-from tests.helpers.processes import process_env, stop_process
+from tests.helpers.processes import ORDINARY_NODE_SCRIPT, process_env, stop_process
 
 # localhost discovery and the loopback DDS profile for this process and its children are set for
 # the whole session by tests/conftest.py (before any participant exists)
@@ -966,20 +966,6 @@ def listeners(pid: int) -> tuple[list, list]:
     return read, unread
 
 
-_BARE = """
-import rclpy, time
-rclpy.init()
-n = rclpy.create_node("bare")
-print("up", flush=True)
-try:
-    time.sleep(60)
-except KeyboardInterrupt:
-    pass
-n.destroy_node()
-rclpy.try_shutdown()
-"""
-
-
 def _wait_line(p, timeout=30.0):
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -1023,7 +1009,7 @@ def test_no_listener_on_a_non_loopback_address(tmp_path):
     )
     # control: a bare rclpy process with LOCALHOST discovery and no profile
     control = subprocess.Popen(
-        [sys.executable, "-c", _BARE], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [sys.executable, "-c", ORDINARY_NODE_SCRIPT], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     chk = Checker(domain)
     try:

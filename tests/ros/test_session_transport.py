@@ -11,25 +11,12 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import domain_ids
-from tests.helpers.processes import stop_process
+from tests.helpers.processes import ORDINARY_NODE_SCRIPT, stop_process
 
 pytestmark = pytest.mark.dds
 pytest.importorskip("rclpy")
 
 (DOMAIN,) = domain_ids(1, 95, "WFS_TEST_TRANSPORT_DOMAIN_ID")
-
-_ORDINARY = """
-import rclpy, time
-rclpy.init()
-n = rclpy.create_node("ordinary")
-print("up", flush=True)
-try:
-    time.sleep(60)
-except KeyboardInterrupt:
-    pass
-n.destroy_node()
-rclpy.try_shutdown()
-"""
 
 
 def _shm_files(pid: int | str) -> list[str]:
@@ -65,7 +52,7 @@ def test_this_process_uses_no_shared_memory_and_an_ordinary_one_does():
         if k not in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
     }
     env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    p = subprocess.Popen([sys.executable, "-c", _ORDINARY], env=env, stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-c", ORDINARY_NODE_SCRIPT], env=env, stdout=subprocess.PIPE, text=True)
     try:
         assert p.stdout is not None and p.stdout.readline().strip() == "up"
         theirs = _shm_files(p.pid)

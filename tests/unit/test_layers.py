@@ -12,6 +12,7 @@ PKG = Path(__file__).resolve().parents[2] / "wfs_ros"
 #: layer -> module prefixes it must not import (wfs_ros subpackages and third-party packages)
 FORBIDDEN: dict[str, tuple[str, ...]] = {
     "wfs_ros.conventions": ("wfs_ros.",),
+    "wfs_ros.rotations": ("wfs_ros.",),
     "wfs_ros.capacity": ("wfs_ros.core", "wfs_ros.models", "wfs_ros.ros", "rclpy", "wfs_msgs"),
     "wfs_ros.lp": ("wfs_ros.core", "wfs_ros.models", "wfs_ros.ros", "wfs_ros.sinks", "wfs_ros.apps"),
     "wfs_ros.models": (

@@ -16,11 +16,12 @@ The left arm's mirror through the sagittal plane is a reflection, not a rigid tr
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from ..rotations import matrix_quaternion, unit_quaternion_matrix
 
 __all__ = [
     "FrameError",
@@ -55,32 +56,7 @@ def quaternion_matrix(quaternion: ArrayLike, unit_tol: float = UNIT_QUATERNION_T
             f"quaternion {np.array2string(q, precision=6)} is not a unit quaternion (norm {n:.6g}, "
             f"allowed 1 +- {unit_tol:g}; qx qy qz qw order, identity = 0 0 0 1)"
         )
-    x, y, z, w = (float(c) for c in q / n)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def _matrix_quaternion(R: np.ndarray) -> np.ndarray:
-    """``(qx, qy, qz, qw)`` of a rotation matrix, ``qw >= 0``."""
-    tr = float(np.trace(R))
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 0.0))
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-    out = np.asarray(q, dtype=float)
-    return -out if out[3] < 0 else out
+    return unit_quaternion_matrix(q / n)
 
 
 @dataclass(frozen=True)
@@ -115,7 +91,7 @@ class RigidTransform:
     @property
     def quaternion(self) -> np.ndarray:
         """``(qx, qy, qz, qw)``, ``qw >= 0``."""
-        return _matrix_quaternion(self.R)
+        return matrix_quaternion(self.R)
 
     def as_pose7(self) -> list[float]:
         return [*map(float, self.t), *map(float, self.quaternion)]

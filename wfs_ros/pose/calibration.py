@@ -26,6 +26,7 @@ import numpy as np
 
 from ..conventions import N_COORDS
 from ..models.mirror import MIRROR_Y, SIDES
+from ..rotations import matrix_quaternion, unit_quaternion_matrix
 from .kinematics import SEGMENTS, ArmKinematics, rotation_angle
 
 SENSORS: tuple[str, ...] = ("thorax", *SEGMENTS)
@@ -40,37 +41,6 @@ UNIT_TOLERANCE = 1e-2
 
 class CalibrationError(ValueError):
     """The calibration samples do not give a calibration (reason in the text)."""
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (w >= 0)."""
-    R = np.asarray(R, dtype=float)
-    t = np.trace(R)
-    if t > 0:
-        s = 2.0 * np.sqrt(t + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-    out = np.array(q)
-    return -out if out[3] < 0 else out
 
 
 def check_quaternion(q) -> str | None:
@@ -91,8 +61,8 @@ def mean_rotation(quats: Sequence[Sequence[float]]) -> tuple[np.ndarray, float]:
     Q = Q * np.where(Q @ Q[0] < 0.0, -1.0, 1.0)[:, None]
     m = Q.mean(axis=0)
     m /= np.linalg.norm(m)
-    R = quat_to_matrix(m)
-    spread = max(rotation_angle(R, quat_to_matrix(q / np.linalg.norm(q))) for q in Q)
+    R = unit_quaternion_matrix(m)
+    spread = max(rotation_angle(R, unit_quaternion_matrix(q / np.linalg.norm(q))) for q in Q)
     return R, spread
 
 
@@ -119,12 +89,14 @@ class SensorCalibration:
             why = check_quaternion(q)
             if why is not None:
                 return {}, f"{name} quaternion {why}"
-        Rt = quat_to_matrix(np.asarray(qt) / np.linalg.norm(qt)) @ self.offsets["thorax"]
+        Rt = unit_quaternion_matrix(np.asarray(qt) / np.linalg.norm(qt)) @ self.offsets["thorax"]
         out: dict[str, np.ndarray | None] = {}
         for seg in SEGMENTS:
             q = quats.get(seg)
             out[seg] = (
-                None if q is None else Rt.T @ quat_to_matrix(np.asarray(q) / np.linalg.norm(q)) @ self.offsets[seg]
+                None
+                if q is None
+                else Rt.T @ unit_quaternion_matrix(np.asarray(q) / np.linalg.norm(q)) @ self.offsets[seg]
             )
         return out, ""
 
@@ -134,7 +106,7 @@ class SensorCalibration:
             "pose_q_rad": [float(x) for x in self.pose_q],
             "thorax_mode": self.thorax_mode,
             "samples": int(self.samples),
-            "offsets_xyzw": {k: matrix_to_quat(v).round(12).tolist() for k, v in self.offsets.items()},
+            "offsets_xyzw": {k: matrix_quaternion(v).round(12).tolist() for k, v in self.offsets.items()},
             "spread_deg": {k: round(float(v), 3) for k, v in self.spread_deg.items()},
         }
 
@@ -149,7 +121,7 @@ class SensorCalibration:
 
         try:
             d = yaml.safe_load(Path(path).read_text())["wfs_arm_pose_calibration"]
-            offsets = {k: quat_to_matrix(np.asarray(d["offsets_xyzw"][k], dtype=float)) for k in SENSORS}
+            offsets = {k: unit_quaternion_matrix(np.asarray(d["offsets_xyzw"][k], dtype=float)) for k in SENSORS}
             pose = np.asarray(d["pose_q_rad"], dtype=float).reshape(N_COORDS)
             side = str(d["side"])
         except (OSError, KeyError, TypeError, ValueError) as exc:

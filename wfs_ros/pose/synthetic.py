@@ -17,7 +17,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..models.mirror import MIRROR_Y
-from .calibration import SENSORS, matrix_to_quat
+from ..rotations import matrix_quaternion
+from .calibration import SENSORS
 from .kinematics import SEGMENTS, ArmKinematics
 
 #: GH centre of the model's right arm in the thorax frame at rest (m), roughly: keypoint origin
@@ -101,7 +102,7 @@ def sensor_quaternions_along(
         sample = {}
         for k in SENSORS:
             R = world[k] if noise_rad <= 0 else random_rotation(rng, noise_rad) @ world[k]
-            sample[k] = matrix_to_quat(R)
+            sample[k] = matrix_quaternion(R)
         out.append(sample)
     return out
 

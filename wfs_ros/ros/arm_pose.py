@@ -44,10 +44,11 @@ from .. import enable_crash_tracebacks, limit_blas_threads
 from ..conventions import COORDINATES
 from ..models import load_model
 from ..models.mirror import SIDES
-from ..pose.calibration import CalibrationError, SensorCalibration, fit_calibration, matrix_to_quat, quat_to_matrix
+from ..pose.calibration import CalibrationError, SensorCalibration, fit_calibration
 from ..pose.kinematics import ArmKinematics
 from ..pose.solve import ArmPoseSolver, PoseResult, PoseStatus
 from ..pose.sync import FrameSync, Transform, TransformTree
+from ..rotations import matrix_quaternion, unit_quaternion_matrix
 from .dds import loopback_profile
 from .endpoints import reliable
 
@@ -161,7 +162,7 @@ class ArmPoseNode(Node):
                 stamp = None if static else t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec
                 self.tree.set(
                     t.child_frame_id,
-                    Transform(t.header.frame_id, stamp, quat_to_matrix(quat / n), np.array([tr.x, tr.y, tr.z])),
+                    Transform(t.header.frame_id, stamp, unit_quaternion_matrix(quat / n), np.array([tr.x, tr.y, tr.z])),
                 )
             while (instant := self.sync.poll(self.tree)) is not None:
                 self.solve_instant(instant)
@@ -185,7 +186,7 @@ class ArmPoseNode(Node):
             pts = {k: Rt.T @ (f[name][1] - pt) if name in f else None for k, name in self.names.items()}
             self.report(self.solver.solve_keypoints(stamp, pts))
             return
-        quats = {k: matrix_to_quat(f[name][0]) if name in f else None for k, name in self.names.items()}
+        quats = {k: matrix_quaternion(f[name][0]) if name in f else None for k, name in self.names.items()}
         if self._recording is not None:
             self._record(stamp, quats)
         if self.calibration is None:
